@@ -1,0 +1,210 @@
+# Compiled twins of the smoothing kernels and pairwise-force shapes.
+#
+# Every evaluator is a small inline function selected by an integer `kind`; the
+# branch is perfectly predictable inside the pair loops (architecture_notes A7:
+# inline, virtual and pointer dispatch cost the same, within 10 %).  User-defined
+# Python components arrive here as tables (kind *_TABLE), never as Python calls.
+
+from libc.math cimport sqrt, cos, M_PI
+
+cdef enum:
+    K_WENDLAND_C2 = 0
+    K_CUBIC_SPLINE = 1
+    K_TABLE = 2
+
+cdef enum:
+    F_NONE = 0
+    F_TSK2019 = 1
+    F_COSINE = 2
+    F_TABLE = 3
+
+
+cdef struct Table:
+    # Samples y_k = y(k*dr), k = 0..n-1, with (n-1)*dr = rmax; linear interpolation.
+    double* y
+    int n
+    double inv_dr
+
+
+cdef inline double table_eval(const Table* t, double r) noexcept nogil:
+    cdef double s = r * t.inv_dr
+    cdef int k = <int> s
+    if k >= t.n - 1:
+        return t.y[t.n - 1]
+    cdef double f = s - k
+    return t.y[k] + f * (t.y[k + 1] - t.y[k])
+
+
+cdef struct KernelC:
+    int kind
+    double h
+    double inv_h
+    double alpha       # normalisation constant of the analytic kernels
+    Table w            # W(r)            (K_TABLE only)
+    Table fr           # (1/r) dW/dr     (K_TABLE only)
+
+
+cdef inline double kernel_w(const KernelC* k, double r) noexcept nogil:
+    """W(r, h); caller guarantees 0 <= r < h."""
+    cdef double q = r * k.inv_h
+    cdef double t
+    if k.kind == K_WENDLAND_C2:
+        t = 1.0 - q
+        t = t * t
+        return k.alpha * t * t * (1.0 + 4.0 * q)
+    elif k.kind == K_CUBIC_SPLINE:
+        if q <= 0.5:
+            return k.alpha * (1.0 - 6.0 * q * q + 6.0 * q * q * q)
+        t = 1.0 - q
+        return k.alpha * 2.0 * t * t * t
+    return table_eval(&k.w, r)
+
+
+cdef inline double kernel_fr(const KernelC* k, double r) noexcept nogil:
+    """(1/r) dW/dr, finite at r = 0; caller guarantees 0 <= r < h."""
+    cdef double q = r * k.inv_h
+    cdef double t
+    if k.kind == K_WENDLAND_C2:
+        t = 1.0 - q
+        return -20.0 * k.alpha * t * t * t * k.inv_h * k.inv_h
+    elif k.kind == K_CUBIC_SPLINE:
+        if q <= 0.5:
+            return k.alpha * (-12.0 + 18.0 * q) * k.inv_h * k.inv_h
+        t = 1.0 - q
+        return -6.0 * k.alpha * t * t / q * k.inv_h * k.inv_h
+    return table_eval(&k.fr, r)
+
+
+cdef struct ForceC:
+    int kind
+    double h
+    double inv_h
+    double s[2][2]     # pair strengths s_{psi_i psi_j} (N), indexed by phase
+    Table shape        # dimensionless shape (F_TABLE only)
+
+
+cdef inline double spline_shape(double q) noexcept nogil:
+    """Unnormalised cubic-spline shape f(q) of physics.md section 5."""
+    cdef double t
+    if q <= 0.5:
+        return 1.0 - 6.0 * q * q + 6.0 * q * q * q
+    if q < 1.0:
+        t = 1.0 - q
+        return 2.0 * t * t * t
+    return 0.0
+
+
+cdef inline double force_shape(const ForceC* f, double r) noexcept nogil:
+    """Dimensionless radial shape of the pairwise force; positive = repulsion."""
+    cdef double q = r * f.inv_h
+    if f.kind == F_TSK2019:
+        return 8.0 * spline_shape(2.0 * q) - spline_shape(q)
+    elif f.kind == F_COSINE:
+        return cos(1.5 * M_PI * q)
+    elif f.kind == F_TABLE:
+        return table_eval(&f.shape, r)
+    return 0.0
+
+
+cdef class CKernel:
+    """Compiled twin of a Kernel; built once by the Simulation at set-up."""
+    cdef KernelC k
+    cdef object _tables   # keeps table arrays alive
+
+    def __init__(self, int kind, double h, double alpha=0.0, w_table=None, fr_table=None):
+        import numpy as _np
+        if h <= 0:
+            raise ValueError("h must be > 0")
+        self.k.kind = kind
+        self.k.h = h
+        self.k.inv_h = 1.0 / h
+        self.k.alpha = alpha
+        self._tables = []
+        cdef double[::1] tw, tf
+        if kind == K_TABLE:
+            tw = _np.ascontiguousarray(w_table, dtype=_np.float64)
+            tf = _np.ascontiguousarray(fr_table, dtype=_np.float64)
+            if tw.shape[0] < 2 or tf.shape[0] != tw.shape[0]:
+                raise ValueError("kernel tables need >= 2 matching samples")
+            self._tables = [tw, tf]
+            self.k.w.y = &tw[0]
+            self.k.w.n = tw.shape[0]
+            self.k.w.inv_dr = (tw.shape[0] - 1) / h
+            self.k.fr.y = &tf[0]
+            self.k.fr.n = tf.shape[0]
+            self.k.fr.inv_dr = (tf.shape[0] - 1) / h
+        elif kind not in (K_WENDLAND_C2, K_CUBIC_SPLINE):
+            raise ValueError(f"unknown kernel kind {kind}")
+
+    @property
+    def h(self):
+        return self.k.h
+
+    def w(self, r):
+        """Vectorised W(r) through the compiled path (for tests)."""
+        import numpy as _np
+        cdef double[::1] rr = _np.ascontiguousarray(r, dtype=_np.float64).ravel()
+        out = _np.zeros(rr.shape[0])
+        cdef double[::1] o = out
+        cdef Py_ssize_t i
+        for i in range(rr.shape[0]):
+            if 0.0 <= rr[i] < self.k.h:
+                o[i] = kernel_w(&self.k, rr[i])
+        return out.reshape(_np.shape(r))
+
+    def fr(self, r):
+        """Vectorised (1/r) dW/dr through the compiled path (for tests)."""
+        import numpy as _np
+        cdef double[::1] rr = _np.ascontiguousarray(r, dtype=_np.float64).ravel()
+        out = _np.zeros(rr.shape[0])
+        cdef double[::1] o = out
+        cdef Py_ssize_t i
+        for i in range(rr.shape[0]):
+            if 0.0 <= rr[i] < self.k.h:
+                o[i] = kernel_fr(&self.k, rr[i])
+        return out.reshape(_np.shape(r))
+
+
+cdef class CForce:
+    """Compiled twin of an InteractionForce (radial shape times s_{phase_i phase_j})."""
+    cdef ForceC f
+    cdef object _tables
+
+    def __init__(self, int kind, double h, s_matrix, shape_table=None):
+        import numpy as _np
+        if h <= 0:
+            raise ValueError("h must be > 0")
+        self.f.kind = kind
+        self.f.h = h
+        self.f.inv_h = 1.0 / h
+        s = _np.asarray(s_matrix, dtype=_np.float64)
+        if s.shape != (2, 2):
+            raise ValueError("s_matrix must be 2x2 (phase x phase)")
+        cdef int a, b
+        for a in range(2):
+            for b in range(2):
+                self.f.s[a][b] = s[a, b]
+        self._tables = []
+        cdef double[::1] ts
+        if kind == F_TABLE:
+            ts = _np.ascontiguousarray(shape_table, dtype=_np.float64)
+            if ts.shape[0] < 2:
+                raise ValueError("force table needs >= 2 samples")
+            self._tables = [ts]
+            self.f.shape.y = &ts[0]
+            self.f.shape.n = ts.shape[0]
+            self.f.shape.inv_dr = (ts.shape[0] - 1) / h
+        elif kind not in (F_NONE, F_TSK2019, F_COSINE):
+            raise ValueError(f"unknown force kind {kind}")
+
+    def shape(self, r):
+        """Vectorised dimensionless shape through the compiled path (for tests)."""
+        import numpy as _np
+        cdef double[::1] rr = _np.ascontiguousarray(r, dtype=_np.float64).ravel()
+        out = _np.zeros(rr.shape[0])
+        cdef double[::1] o = out
+        cdef Py_ssize_t i
+        for i in range(rr.shape[0]):
+            if 0.0 <= rr[i] < self.f.h:
+                o[i] = force_shape(&self.f, rr[i])
+        return out.reshape(_np.shape(r))

@@ -1,0 +1,262 @@
+# Neighbour search: a cell-linked list binned by counting sort, queried into a
+# compressed (CSR) full neighbour list.  Each query particle owns its row, so the
+# build is a deterministic gather: two passes (count, fill) in prange, the row
+# order fixed by the stencil order and the cell order.  The list is built with
+# cutoff h + skin and reused until a particle has moved skin/2 (Verlet list).
+
+from libc.math cimport floor, fmod, INFINITY
+from libc.stdlib cimport malloc, free
+from cython.parallel cimport prange
+import numpy as np
+cimport numpy as cnp
+
+cnp.import_array()
+
+
+cdef struct BoxC:
+    double lo[3]
+    double L[3]       # box length along periodic axes (INFINITY otherwise)
+    double half[3]    # L/2, so the minimum-image test never fires on open axes
+    int periodic[3]
+
+
+cdef inline void min_image(const BoxC* b, double* d) noexcept nogil:
+    if d[0] > b.half[0]:
+        d[0] -= b.L[0]
+    elif d[0] < -b.half[0]:
+        d[0] += b.L[0]
+    if d[1] > b.half[1]:
+        d[1] -= b.L[1]
+    elif d[1] < -b.half[1]:
+        d[1] += b.L[1]
+    if d[2] > b.half[2]:
+        d[2] -= b.L[2]
+    elif d[2] < -b.half[2]:
+        d[2] += b.L[2]
+
+
+cdef class CBox:
+    """Compiled view of a Domain: bounds and per-axis periodicity (SI metres)."""
+    cdef BoxC b
+
+    def __init__(self, lo, hi, periodic):
+        cdef int a
+        for a in range(3):
+            if not hi[a] > lo[a]:
+                raise ValueError("box needs hi > lo on every axis")
+            self.b.lo[a] = lo[a]
+            self.b.periodic[a] = 1 if periodic[a] else 0
+            if periodic[a]:
+                self.b.L[a] = hi[a] - lo[a]
+                self.b.half[a] = 0.5 * (hi[a] - lo[a])
+            else:
+                self.b.L[a] = INFINITY
+                self.b.half[a] = INFINITY
+
+    def displacement(self, xi, xj):
+        """Minimum-image x_i - x_j (for tests)."""
+        cdef double d[3]
+        d[0] = xi[0] - xj[0]
+        d[1] = xi[1] - xj[1]
+        d[2] = xi[2] - xj[2]
+        min_image(&self.b, d)
+        return (d[0], d[1], d[2])
+
+
+cdef inline int axis_cells(int c, int nc, int periodic, int* out) noexcept nogil:
+    """Distinct cell indices adjacent to c along one axis (deduplicated when nc < 3)."""
+    cdef int n = 0, k, cc, t, dup
+    for k in range(-1, 2):
+        cc = c + k
+        if periodic:
+            if cc < 0:
+                cc += nc
+            elif cc >= nc:
+                cc -= nc
+        elif cc < 0 or cc >= nc:
+            continue
+        dup = 0
+        for t in range(n):
+            if out[t] == cc:
+                dup = 1
+        if not dup:
+            out[n] = cc
+            n += 1
+    return n
+
+
+def cell_grid(lo, hi, periodic, double cell_size):
+    """Cells per axis and their edge length for a given minimum cell size.
+
+    Periodic axes get an integer number of equal cells spanning the box; open axes
+    get cells of exactly `cell_size` starting at lo, and particles outside the box
+    are clamped into the edge cells (clamping is monotone, so neighbours within
+    one cell size stay within one cell index: the search remains exact).
+    """
+    nc = np.zeros(3, dtype=np.int32)
+    size = np.zeros(3)
+    for a in range(3):
+        L = hi[a] - lo[a]
+        if periodic[a]:
+            n = max(1, int(floor(L / cell_size)))
+            nc[a] = n
+            size[a] = L / n
+        else:
+            nc[a] = max(1, int(np.ceil(L / cell_size)))
+            size[a] = cell_size
+    return nc, size
+
+
+def bin_particles(double[:, ::1] x, lo, int[::1] ncell, double[::1] cell_size):
+    """Counting-sort particles into cells.
+
+    Returns (cell_coord (N,3) int32, cell_start (ncells+1) int64, cell_list (N) int32);
+    the particles of cell c are cell_list[cell_start[c]:cell_start[c+1]] in index order.
+    """
+    cdef Py_ssize_t n = x.shape[0], i
+    cdef int a, c, nx = ncell[0], ny = ncell[1], nz = ncell[2]
+    cdef Py_ssize_t ncells = <Py_ssize_t> nx * ny * nz
+    cdef double l0 = lo[0], l1 = lo[1], l2 = lo[2]
+    coord_arr = np.empty((n, 3), dtype=np.int32)
+    start_arr = np.zeros(ncells + 1, dtype=np.int64)
+    list_arr = np.empty(n, dtype=np.int32)
+    cdef int[:, ::1] coord = coord_arr
+    cdef long long[::1] start = start_arr
+    cdef int[::1] lst = list_arr
+    cdef long long[::1] fill
+    cdef double lov[3]
+    lov[0] = l0
+    lov[1] = l1
+    lov[2] = l2
+    cdef Py_ssize_t cid
+    for i in range(n):
+        for a in range(3):
+            c = <int> floor((x[i, a] - lov[a]) / cell_size[a])
+            if c < 0:
+                c = 0
+            elif c >= ncell[a]:
+                c = ncell[a] - 1
+            coord[i, a] = c
+        cid = (<Py_ssize_t> coord[i, 2] * ny + coord[i, 1]) * nx + coord[i, 0]
+        start[cid + 1] += 1
+    for cid in range(ncells):
+        start[cid + 1] += start[cid]
+    fill_arr = start_arr[:ncells].copy()
+    fill = fill_arr
+    for i in range(n):
+        cid = (<Py_ssize_t> coord[i, 2] * ny + coord[i, 1]) * nx + coord[i, 0]
+        lst[fill[cid]] = <int> i
+        fill[cid] += 1
+    return coord_arr, start_arr, list_arr
+
+
+cdef Py_ssize_t scan_row(Py_ssize_t i, const double[:, ::1] x, const int[:, ::1] coord,
+                         const long long[::1] start, const int[::1] lst,
+                         const int* ncell, const BoxC* box, double rc2,
+                         const signed char[::1] phase, int phase_filter,
+                         int* out) noexcept nogil:
+    """Neighbours j != i of particle i within sqrt(rc2); writes them to out if not NULL."""
+    cdef int cx[3]
+    cdef int cy[3]
+    cdef int cz[3]
+    cdef int nxc, nyc, nzc, a, b, c, jj
+    cdef Py_ssize_t cnt = 0, k, cid
+    cdef int j
+    cdef double d[3]
+    nxc = axis_cells(coord[i, 0], ncell[0], box.periodic[0], cx)
+    nyc = axis_cells(coord[i, 1], ncell[1], box.periodic[1], cy)
+    nzc = axis_cells(coord[i, 2], ncell[2], box.periodic[2], cz)
+    for c in range(nzc):
+        for b in range(nyc):
+            for a in range(nxc):
+                cid = (<Py_ssize_t> cz[c] * ncell[1] + cy[b]) * ncell[0] + cx[a]
+                for k in range(start[cid], start[cid + 1]):
+                    j = lst[k]
+                    if j == i:
+                        continue
+                    if phase_filter >= 0 and phase[j] != phase_filter:
+                        continue
+                    d[0] = x[i, 0] - x[j, 0]
+                    d[1] = x[i, 1] - x[j, 1]
+                    d[2] = x[i, 2] - x[j, 2]
+                    min_image(box, d)
+                    if d[0] * d[0] + d[1] * d[1] + d[2] * d[2] < rc2:
+                        if out != NULL:
+                            out[cnt] = j
+                        cnt += 1
+    return cnt
+
+
+def query_neighbours(double[:, ::1] x, int[::1] query, int[:, ::1] coord,
+                     long long[::1] start, int[::1] lst, int[::1] ncell, CBox box,
+                     double cutoff, signed char[::1] phase, int phase_filter=-1,
+                     int n_threads=1):
+    """CSR neighbour list of the particles in `query` (row q is particle query[q]).
+
+    phase_filter = -1 keeps every neighbour, otherwise only that phase.
+    Returns (offsets int64 (nq+1), neighbours int32).
+    """
+    cdef Py_ssize_t nq = query.shape[0], q
+    cdef double rc2 = cutoff * cutoff
+    offs_arr = np.zeros(nq + 1, dtype=np.int64)
+    cdef long long[::1] offs = offs_arr
+    cdef int nc[3]
+    nc[0] = ncell[0]
+    nc[1] = ncell[1]
+    nc[2] = ncell[2]
+    with nogil:
+        for q in prange(nq, num_threads=n_threads, schedule="static"):
+            offs[q + 1] = scan_row(query[q], x, coord, start, lst, nc, &box.b, rc2,
+                                   phase, phase_filter, NULL)
+    for q in range(nq):
+        offs[q + 1] += offs[q]
+    nb_arr = np.empty(offs[nq], dtype=np.int32)
+    cdef int[::1] nb = nb_arr
+    cdef int* base = &nb[0] if offs[nq] > 0 else NULL
+    if base != NULL:
+        with nogil:
+            for q in prange(nq, num_threads=n_threads, schedule="static"):
+                scan_row(query[q], x, coord, start, lst, nc, &box.b, rc2, phase,
+                         phase_filter, base + offs[q])
+    return offs_arr, nb_arr
+
+
+def max_displacement(double[:, ::1] x, double[:, ::1] x0, int[::1] idx, CBox box):
+    """Largest minimum-image |x_i - x0_i| over idx (for the Verlet-list rebuild test)."""
+    cdef Py_ssize_t q, i
+    cdef double d[3]
+    cdef double m = 0.0, r2
+    with nogil:
+        for q in range(idx.shape[0]):
+            i = idx[q]
+            d[0] = x[i, 0] - x0[i, 0]
+            d[1] = x[i, 1] - x0[i, 1]
+            d[2] = x[i, 2] - x0[i, 2]
+            min_image(&box.b, d)
+            r2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
+            if r2 > m:
+                m = r2
+    return sqrt(m)
+
+
+cdef inline double fmod_pos(double u, double L) noexcept nogil:
+    """u mod L in [0, L), robust to round-off at the seam."""
+    cdef double r = fmod(u, L)
+    if r < 0.0:
+        r += L
+    if r >= L:
+        r = 0.0
+    return r
+
+
+def wrap_periodic(double[:, ::1] x, int[::1] idx, CBox box):
+    """Map positions of idx back into [lo, lo+L) along the periodic axes."""
+    cdef Py_ssize_t q, i
+    cdef int a
+    with nogil:
+        for q in range(idx.shape[0]):
+            i = idx[q]
+            for a in range(3):
+                if box.b.periodic[a]:
+                    if x[i, a] < box.b.lo[a] or x[i, a] >= box.b.lo[a] + box.b.L[a]:
+                        x[i, a] = box.b.lo[a] + fmod_pos(x[i, a] - box.b.lo[a], box.b.L[a])

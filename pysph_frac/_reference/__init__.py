@@ -1,0 +1,63 @@
+"""Slow, plain NumPy reference of every compiled PF-SPH loop (the tests' ground truth).
+
+Written straight from the equations of ``physics.md``, vectorised over particle pairs and
+independent of the rest of :mod:`pysph_frac`. See :mod:`pysph_frac._reference.loops`.
+"""
+
+from .loops import (
+    FLUID,
+    SOLID,
+    accelerations,
+    bounce_back,
+    colour_function,
+    colour_gradient,
+    cubic_spline_shape,
+    linear_pressure,
+    minimum_image,
+    modified_verlet_first_half,
+    modified_verlet_second_half,
+    neighbour_lists,
+    pairs,
+    pairwise_acceleration,
+    pairwise_force_shape_tartakovsky2019,
+    pairwise_forces,
+    phase_number_densities,
+    pressure_acceleration,
+    proximity_ratio,
+    summation_density,
+    tait_pressure,
+    timestep_limits,
+    viscous_acceleration,
+    wendland_c2_dwdr,
+    wendland_c2_w,
+    wrap_positions,
+)
+
+__all__ = [
+    "FLUID",
+    "SOLID",
+    "accelerations",
+    "bounce_back",
+    "colour_function",
+    "colour_gradient",
+    "cubic_spline_shape",
+    "linear_pressure",
+    "minimum_image",
+    "modified_verlet_first_half",
+    "modified_verlet_second_half",
+    "neighbour_lists",
+    "pairs",
+    "pairwise_acceleration",
+    "pairwise_force_shape_tartakovsky2019",
+    "pairwise_forces",
+    "phase_number_densities",
+    "pressure_acceleration",
+    "proximity_ratio",
+    "summation_density",
+    "tait_pressure",
+    "timestep_limits",
+    "viscous_acceleration",
+    "wendland_c2_dwdr",
+    "wendland_c2_w",
+    "wrap_positions",
+]

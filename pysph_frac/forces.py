@@ -1,0 +1,147 @@
+r"""Pairwise interaction forces F_ij that create surface tension and wetting.
+
+A force is a radial shape function times a strength s per pair of phases:
+
+.. math:: \mathbf F_{ij} = s_{\psi_i\psi_j}\, f(r_{ij})\, \hat{\mathbf r}_{ij}, \qquad r_{ij} < h
+
+with f dimensionless (positive = repulsion) and s in newtons.  Built-in shapes
+have analytic compiled twins; a user subclass overriding :meth:`shape` is
+tabulated automatically.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+
+import numpy as np
+from scipy import integrate
+
+from . import _core
+from .params import Component, Param
+from .registry import register
+
+log = logging.getLogger(__name__)
+
+FLUID, SOLID = 0, 1
+
+
+class InteractionForce(Component):
+    """Base class: dimensionless ``shape(r, h)`` and strengths s_ff, s_sf [N].
+
+    Solid-solid pairs are never evaluated (solids are fixed).
+    """
+
+    registry_kind = "force"
+    params = (
+        Param("s_ff", "N", "fluid-fluid interaction strength", low=0.0),
+        Param("s_sf", "N", "solid-fluid interaction strength", default=0.0, low=0.0),
+    )
+    _compiled_kind: int | None = None
+
+    def shape(self, r: np.ndarray, h: float) -> np.ndarray:  # pragma: no cover
+        raise NotImplementedError
+
+    def strength_matrix(self) -> np.ndarray:
+        """s indexed [phase_i, phase_j] (0 fluid, 1 solid) [N]."""
+        return np.array([[self.s_ff, self.s_sf], [self.s_sf, 0.0]])
+
+    def active(self) -> bool:
+        return self.s_ff != 0.0 or self.s_sf != 0.0
+
+    def uses_table(self) -> bool:
+        cls = type(self)
+        for base in cls.__mro__:
+            if base.__dict__.get("_compiled_kind") is not None:
+                return cls.shape is not base.shape
+        return True
+
+    def compiled(self, h: float, n_table: int = 8193) -> _core.CForce:
+        if not self.uses_table():
+            return _core.CForce(self._compiled_kind, h, self.strength_matrix())
+        r = np.linspace(0.0, h, n_table)
+        tab = np.asarray(self.shape(r, h), dtype=float)
+        rc = np.linspace(0.0, h, 20011, endpoint=False)
+        ck = _core.CForce(3, h, self.strength_matrix(), tab)
+        ex = self.shape(rc, h)
+        err = float(np.max(np.abs(ck.shape(rc) - ex)) / max(np.max(np.abs(ex)), 1e-300))
+        log.info("force %s tabulated on %d points: max rel. error %.2e",
+                 type(self).__name__, n_table, err)
+        return ck
+
+    # -- mean-field relations (physics.md section 5) --------------------------
+    def lambda_coefficient(self, h: float) -> float:
+        r"""λ in σ = λ s_ff n0²: :math:`\lambda = -\frac{\pi}{8}\int_0^h r^4 f(r)\,dr` [m^5]."""
+        val, _ = integrate.quad(lambda r: r**4 * float(self.shape(np.array([r]), h)[0]),
+                                0.0, h, limit=200, points=[h / 3, h / 2])
+        return -math.pi / 8.0 * val
+
+    def mean_field_surface_tension(self, h: float, n0: float) -> float:
+        """σ [N/m] for a sharp interface of uniform number density n0 [m^-3]."""
+        return self.lambda_coefficient(h) * self.s_ff * n0**2
+
+    def virial_pressure(self, h: float, n0: float, s: float | None = None) -> float:
+        r"""Bulk pressure of the force: :math:`\frac{2\pi}{3} n_0^2 s\int_0^h r^3 f\,dr` [Pa]."""
+        s = self.s_ff if s is None else s
+        val, _ = integrate.quad(lambda r: r**3 * float(self.shape(np.array([r]), h)[0]),
+                                0.0, h, limit=200, points=[h / 3, h / 2])
+        return 2.0 * math.pi / 3.0 * n0**2 * s * val
+
+
+@register("force", "shigorina2019")
+class PairwiseForce2019(InteractionForce):
+    r"""Pairwise force of Shigorina, Tartakovsky & Kordilla (2019), Eq 11.
+
+    .. math:: f(r) = A\,\tilde W(r, h_1) + B\,\tilde W(r, h_2),\quad A=8,\ B=-1,\
+              h_1 = h/2,\ h_2 = h
+
+    with :math:`\tilde W(r,\ell) = f_3(r/\ell)` the *unnormalised* cubic-spline shape
+    (f_3 = 1-6q²+6q³ for q ≤ ½, 2(1-q)³ for ½ < q ≤ 1): short-range repulsion,
+    long-range attraction, zero crossing at r = 0.338 h (physics.md §5 [RECON]:
+    an ℓ-dependent normalisation gives negative surface tension and is rejected).
+    ``s_ff``, ``s_sf`` in newtons.
+    """
+
+    params = InteractionForce.params + (
+        Param("A", "1", "repulsive amplitude", default=8.0),
+        Param("B", "1", "attractive amplitude", default=-1.0),
+        Param("h1", "1", "repulsive support in units of h", default=0.5, low=0, low_open=True,
+              high=1.0),
+        Param("h2", "1", "attractive support in units of h", default=1.0, low=0, low_open=True,
+              high=1.0),
+    )
+    _compiled_kind = 1
+
+    def uses_table(self) -> bool:
+        default = (self.A, self.B, self.h1, self.h2) == (8.0, -1.0, 0.5, 1.0)
+        return super().uses_table() or not default
+
+    @staticmethod
+    def _spline(q: np.ndarray) -> np.ndarray:
+        q = np.asarray(q, dtype=float)
+        return np.where(q <= 0.5, 1 - 6 * q**2 + 6 * q**3,
+                        np.where(q < 1.0, 2 * np.clip(1 - q, 0, None) ** 3, 0.0))
+
+    def shape(self, r: np.ndarray, h: float) -> np.ndarray:
+        r = np.asarray(r, dtype=float)
+        f = self.A * self._spline(r / (self.h1 * h)) + self.B * self._spline(r / (self.h2 * h))
+        return np.where(r < h, f, 0.0)
+
+
+@register("force", "tartakovsky2016")
+class CosineForce2016(InteractionForce):
+    r"""Pairwise force of Tartakovsky & Panchenko (2016): :math:`f(r) = \cos(3\pi r/2h)`.
+
+    Mean field: λ = 0.042357 h⁵ (physics.md §5).  ``s_ff``, ``s_sf`` in newtons.
+    """
+
+    _compiled_kind = 2
+
+    def shape(self, r: np.ndarray, h: float) -> np.ndarray:
+        r = np.asarray(r, dtype=float)
+        return np.where(r < h, np.cos(1.5 * np.pi * r / h), 0.0)
+
+
+def s_sf_for_contact_angle(s_ff: float, theta_deg: float) -> float:
+    """Mean-field s_sf for a static contact angle: s_sf/s_ff = (1 + cos θ)/2 [N]."""
+    return s_ff * 0.5 * (1.0 + math.cos(math.radians(theta_deg)))

@@ -1,0 +1,103 @@
+"""Verlet neighbour lists (cell-linked list + skin) over the compiled search.
+
+Only the rows the scene needs are built:
+- every fluid particle gets a full row (fluid and solid neighbours) within h + skin;
+- a solid particle gets a row (fluid neighbours only) only when some fluid
+  particle is within h + skin of it ("active" solids).  Solids far from any fluid
+  cost nothing beyond one counting-sort pass.
+The solid-solid part of a fixed solid's density never changes and is summed once.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import _core
+from .domain import Domain
+from .particles import FLUID, SOLID, ParticleSet
+
+
+@dataclass
+class NeighbourList:
+    offsets: np.ndarray   # int64 (nq+1)
+    nbrs: np.ndarray      # int32
+    query: np.ndarray     # int32 particle index of each row
+
+    @property
+    def n_pairs(self) -> int:
+        return int(self.offsets[-1])
+
+
+class VerletNeighbours:
+    """Rebuilds the lists when any fluid particle has moved more than skin/2.
+
+    Parameters
+    ----------
+    h : kernel support [m]; skin : extra search radius [m] (default 0.15 h).
+    """
+
+    def __init__(self, h: float, skin: float | None = None) -> None:
+        self.h = float(h)
+        self.skin = 0.15 * self.h if skin is None else float(skin)
+        if self.skin < 0:
+            raise ValueError("skin must be >= 0")
+        self.cutoff = self.h + self.skin
+        self.x_build: np.ndarray | None = None
+        self.n_builds = 0
+        self.fluid: NeighbourList | None = None
+        self.solid: NeighbourList | None = None
+        self.solid_base: np.ndarray | None = None  # solid-solid density part per active row
+
+    def needs_rebuild(self, ps: ParticleSet, fluid_idx: np.ndarray, domain: Domain) -> bool:
+        if self.x_build is None or self.x_build.shape != ps.x.shape:
+            return True
+        if len(fluid_idx) == 0:
+            return False
+        return _core.max_displacement(ps.x, self.x_build, fluid_idx, domain.cbox) > 0.5 * self.skin
+
+    def build(self, ps: ParticleSet, domain: Domain, kernel: _core.CKernel, n_threads: int,
+              x_build: np.ndarray | None = None) -> None:
+        """(Re)build every list from positions `x_build` (default: current positions)."""
+        x = np.ascontiguousarray(ps.x if x_build is None else x_build)
+        domain.check_cutoff(self.cutoff)
+        ncell, size = _core.cell_grid(domain.lo, domain.hi, domain.periodic, self.cutoff)
+        coord, start, lst = _core.bin_particles(x, domain.lo, ncell, size)
+        fluid_idx = np.flatnonzero(ps.phase == FLUID).astype(np.int32)
+        offs, nb = _core.query_neighbours(x, fluid_idx, coord, start, lst, ncell, domain.cbox,
+                                          self.cutoff, ps.phase, -1, n_threads)
+        self.fluid = NeighbourList(offs, nb, fluid_idx)
+        has_solid = bool(np.any(ps.phase == SOLID))
+        if has_solid:
+            sel = nb[ps.phase[nb] == SOLID]
+            active = np.unique(sel).astype(np.int32)
+            so, sn = _core.query_neighbours(x, active, coord, start, lst, ncell, domain.cbox,
+                                            self.cutoff, ps.phase, FLUID, n_threads)
+            self.solid = NeighbourList(so, sn, active)
+            self.solid_base = self._solid_solid_density(ps, domain, kernel, active, x, coord,
+                                                        start, lst, ncell, n_threads)
+        else:
+            self.solid = NeighbourList(np.zeros(1, np.int64), np.zeros(0, np.int32),
+                                       np.zeros(0, np.int32))
+            self.solid_base = np.zeros(0)
+        self.x_build = x.copy()
+        self.n_builds += 1
+
+    def _solid_solid_density(self, ps, domain, kernel, active, x, coord, start, lst, ncell,
+                             n_threads) -> np.ndarray:
+        """Solid-solid part (self included) of the density of each active solid.
+
+        Summed once per solid particle and kept in ``ps.rho_ss``: solids never move.
+        """
+        need = active[np.isnan(ps.rho_ss[active])]
+        if len(need):
+            o, n = _core.query_neighbours(x, need, coord, start, lst, ncell, domain.cbox,
+                                          self.h, ps.phase, SOLID, n_threads)
+            _core.summation_density(x, ps.m, need, o, n, kernel, domain.cbox, ps.rho_ss, None,
+                                    True, n_threads)
+        return np.ascontiguousarray(ps.rho_ss[active])
+
+    def invalidate(self) -> None:
+        """Force a rebuild (after insertion or removal of particles)."""
+        self.x_build = None

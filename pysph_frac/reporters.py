@@ -1,0 +1,282 @@
+"""Reporters: output and monitoring hooks called by Simulation.run.
+
+Protocol (all optional except ``after_step``): ``start(sim, t_end, stop_step)``,
+``after_step(sim)``, ``finish(sim)``, and ``state()``/``restore(dict)`` so a
+restarted run continues the output schedule exactly.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import sys
+import time as _time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import __version__, _core
+from .io.atomic import write_json_atomic
+from .io.checkpoint import checkpoint_name, save_checkpoint
+from .io.vtu import PVDCollection, write_vtu
+from .particles import FLUID, SOLID
+
+log = logging.getLogger(__name__)
+
+
+class Reporter:
+    """Base: fires every `every_steps` steps or every `every_time` seconds of simulated time."""
+
+    def __init__(self, every_time: float | None = None, every_steps: int | None = None) -> None:
+        if every_time is not None and not every_time > 0:
+            raise ValueError(f"every_time must be > 0 s, got {every_time}")
+        if every_steps is not None and every_steps < 1:
+            raise ValueError(f"every_steps must be >= 1, got {every_steps}")
+        self.every_time = every_time
+        self.every_steps = every_steps
+        self.index = 0          # number of reports written
+        self.next_time = 0.0
+
+    def start(self, sim: Any, t_end: float | None, stop_step: int | None) -> None:
+        if self.index == 0 and sim.step == 0:
+            self._fire(sim)
+
+    def due(self, sim: Any) -> bool:
+        if self.every_steps is not None and sim.step % self.every_steps == 0:
+            return True
+        return self.every_time is not None and sim.time >= self.next_time * (1 - 1e-9)
+
+    def after_step(self, sim: Any) -> None:
+        if self.due(sim):
+            self._fire(sim)
+
+    def _fire(self, sim: Any) -> None:
+        self.report(sim)
+        self.index += 1
+        if self.every_time is not None:
+            self.next_time = (math.floor(sim.time / self.every_time * (1 + 1e-9)) + 1) \
+                * self.every_time
+
+    def report(self, sim: Any) -> None:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def finish(self, sim: Any) -> None:
+        pass
+
+    def state(self) -> dict[str, Any]:
+        return {"index": self.index, "next_time": self.next_time}
+
+    def restore(self, st: dict[str, Any]) -> None:
+        self.index = int(st.get("index", self.index))
+        self.next_time = float(st.get("next_time", self.next_time))
+
+
+class VTKReporter(Reporter):
+    """VTU frames of the fluid plus a PVD collection (ParaView: open ``fluid.pvd``).
+
+    Solid particles are written once to ``solid.vtu`` (they never move).  Arrays:
+    velocity [m/s], density [kg/m^3], pressure [Pa], phase, id, acceleration [m/s^2].
+    """
+
+    def __init__(self, out_dir: str | os.PathLike, every_time: float | None = None,
+                 every_steps: int | None = None, prefix: str = "fluid",
+                 compression: str | None = None) -> None:
+        super().__init__(every_time, every_steps)
+        self.out_dir = Path(out_dir)
+        self.prefix = prefix
+        self.compression = compression
+
+    def start(self, sim: Any, t_end: float | None, stop_step: int | None) -> None:
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        self.pvd = PVDCollection(self.out_dir / f"{self.prefix}.pvd")
+        self.pvd.truncate_after(sim.time)
+        ps = sim.particles
+        solid = sim.solid_idx
+        if len(solid) and not (self.out_dir / "solid.vtu").exists():
+            write_vtu(self.out_dir / "solid.vtu", ps.x[solid],
+                      {"phase": ps.phase[solid], "id": ps.id[solid]}, sim.time,
+                      self.compression)
+        super().start(sim, t_end, stop_step)
+
+    def report(self, sim: Any) -> None:
+        ps, i = sim.particles, sim.fluid_idx
+        path = self.out_dir / f"{self.prefix}_{self.index:06d}.vtu"
+        write_vtu(path, ps.x[i], {
+            "velocity": ps.v[i], "density": ps.rho[i], "pressure": ps.p[i],
+            "phase": ps.phase[i], "id": ps.id[i], "acceleration": ps.a[i],
+        }, sim.time, self.compression)
+        self.pvd.add(sim.time, path)
+
+
+class CheckpointReporter(Reporter):
+    """Exact-restart HDF5 checkpoints ``checkpoint_<step>.h5``; keeps the newest `keep`."""
+
+    def __init__(self, out_dir: str | os.PathLike, every_time: float | None = None,
+                 every_steps: int | None = None, keep: int = 2, scene_toml: str = "",
+                 at_finish: bool = True) -> None:
+        super().__init__(every_time, every_steps)
+        self.out_dir = Path(out_dir)
+        self.keep = keep
+        self.scene_toml = scene_toml
+        self.at_finish = at_finish
+        self.last_step = -1
+
+    def start(self, sim: Any, t_end: float | None, stop_step: int | None) -> None:
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        self.index = max(self.index, 1)   # no checkpoint of the initial state
+
+    def report(self, sim: Any) -> None:
+        self.write(sim)
+
+    def write(self, sim: Any) -> Path:
+        if self.every_time is not None:  # schedule as it will be after this report
+            self.next_time = (math.floor(sim.time / self.every_time * (1 + 1e-9)) + 1) \
+                * self.every_time
+        st = sim.get_state()
+        st["scene_toml"] = self.scene_toml
+        path = self.out_dir / checkpoint_name(sim.step)
+        save_checkpoint(path, st)
+        self.last_step = sim.step
+        olds = sorted(self.out_dir.glob("checkpoint_*.h5"))
+        for old in olds[: max(0, len(olds) - self.keep)]:
+            old.unlink(missing_ok=True)
+        log.info("checkpoint %s (t=%.6g s)", path.name, sim.time)
+        return path
+
+    def finish(self, sim: Any) -> None:
+        if self.at_finish and sim.step != self.last_step and sim.step > 0:
+            self.write(sim)
+
+
+class SummaryReporter(Reporter):
+    """Writes ``summary.json`` at the end of a run (and every `every_steps` steps)."""
+
+    def __init__(self, out_dir: str | os.PathLike, every_steps: int | None = None,
+                 extra: dict[str, Any] | None = None) -> None:
+        super().__init__(None, every_steps)
+        self.out_dir = Path(out_dir)
+        self.extra = extra or {}
+
+    def start(self, sim: Any, t_end: float | None, stop_step: int | None) -> None:
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        self.steps0, self.wall0 = sim.step, sim.wall_time
+        self.t_wall = _time.perf_counter()
+
+    def report(self, sim: Any) -> None:
+        self.write(sim)
+
+    def write(self, sim: Any) -> None:
+        write_json_atomic(self.out_dir / "summary.json", summary(sim, self.extra))
+
+    def finish(self, sim: Any) -> None:
+        self.write(sim)
+
+
+def summary(sim: Any, extra: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Run summary: counts, rates, conservation and the components used."""
+    n = len(sim.particles)
+    wall = sim.wall_time
+    steps = sim.step
+    nf = sim.particles.n_fluid
+    run_steps = getattr(sim, "last_run_steps", steps)
+    out = {
+        "pysph_frac_version": __version__,
+        "steps": steps,
+        "simulated_time_s": sim.time,
+        "dt_s": sim.dt,
+        "wall_time_s": wall,
+        "particles": n,
+        "fluid_particles": nf,
+        "solid_particles": sim.particles.n_solid,
+        "particle_steps_per_s": (nf * run_steps / wall) if wall > 0 else None,
+        "pairs_last_step": sim.n_pairs,
+        "total_mass_kg": sim.total_mass(),
+        "total_momentum_kg_m_s": sim.total_momentum().tolist(),
+        "kinetic_energy_J": sim.kinetic_energy(),
+        "max_abs_rho_over_rho0_minus_1": sim.max_density_error(),
+        "threads": sim.n_threads,
+        "openmp": _core.openmp_enabled(),
+        "neighbour_list_builds": sim.nlist.n_builds,
+        "components": sim.components(),
+        "effects": sim.effects(),
+    }
+    if extra:
+        out.update(extra)
+    return out
+
+
+class ProgressReporter(Reporter):
+    """Progress bar (tqdm on a terminal) or a log line every `log_every_s` wall seconds.
+
+    Shows steps, simulated time, dt and the ETA; also max |rho/rho0 - 1| so a
+    blow-up is visible early.
+    """
+
+    def __init__(self, log_every_s: float = 10.0, stream: Any = None,
+                 bar: bool | None = None) -> None:
+        super().__init__(None, 1)
+        self.log_every_s = log_every_s
+        self.stream = stream or sys.stderr
+        self.bar_wanted = bar
+
+    def start(self, sim: Any, t_end: float | None, stop_step: int | None) -> None:
+        self.t_end, self.stop_step = t_end, stop_step
+        self.t0 = _time.perf_counter()
+        self.last_log = self.t0
+        self.time0, self.step0 = sim.time, sim.step
+        use_bar = self.bar_wanted if self.bar_wanted is not None else self.stream.isatty()
+        self.bar = None
+        if use_bar:
+            try:
+                from tqdm import tqdm
+            except ImportError:
+                tqdm = None
+            if tqdm is not None:
+                total = t_end if t_end is not None else None
+                self.bar = tqdm(total=total, initial=sim.time, file=self.stream,
+                                unit="s(sim)", dynamic_ncols=True,
+                                bar_format="{l_bar}{bar}| {n:.4g}/{total:.4g} s "
+                                           "[{elapsed}<{remaining}] {postfix}")
+
+    def _fraction(self, sim: Any) -> float:
+        fr = []
+        if self.t_end is not None and self.t_end > self.time0:
+            fr.append((sim.time - self.time0) / (self.t_end - self.time0))
+        if self.stop_step is not None and self.stop_step > self.step0:
+            fr.append((sim.step - self.step0) / (self.stop_step - self.step0))
+        return max(fr) if fr else 0.0
+
+    def report(self, sim: Any) -> None:
+        now = _time.perf_counter()
+        if self.bar is not None:
+            self.bar.n = min(sim.time, self.bar.total or sim.time)
+            if sim.step % 10 == 0:
+                self.bar.set_postfix_str(f"step {sim.step} dt {sim.dt:.2e}", refresh=False)
+            self.bar.refresh() if now - self.last_log > 0.2 else None
+            self.last_log = now if now - self.last_log > 0.2 else self.last_log
+            return
+        if now - self.last_log >= self.log_every_s:
+            self.last_log = now
+            f = self._fraction(sim)
+            el = now - self.t0
+            eta = el * (1 - f) / f if f > 0 else math.nan
+            print(f"step {sim.step}  t={sim.time:.5g} s  dt={sim.dt:.3g} s  "
+                  f"{100 * f:5.1f}%  ETA {eta:6.0f} s  "
+                  f"max|rho/rho0-1|={sim.max_density_error():.3g}",
+                  file=self.stream, flush=True)
+
+    def finish(self, sim: Any) -> None:
+        if self.bar is not None:
+            self.bar.n = sim.time
+            self.bar.close()
+
+
+def fluid_centroid(sim: Any) -> np.ndarray:
+    i = sim.particles.phase == FLUID
+    return np.average(sim.particles.x[i], axis=0, weights=sim.particles.m[i])
+
+
+__all__ = ["Reporter", "VTKReporter", "CheckpointReporter", "SummaryReporter",
+           "ProgressReporter", "summary", "FLUID", "SOLID"]

@@ -1,0 +1,322 @@
+"""The Simulation: composes particles, domain, components and reporters.
+
+At construction every component is *attached*: its compiled twin is built once
+(a user's Python kernel or force becomes a table), the scene's effects are
+decided, and nothing is resolved per step.  A step is a fixed sequence of
+compiled calls (see ARCHITECTURE.md):
+
+    predict (Eq 20a-c) -> wrap / Verlet-list check -> density (Eq 6) -> EOS (Eq 7)
+    -> wall (Eq 19) -> accelerations (Eq 5) -> correct (Eq 20d) -> sources -> dt
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time as _time
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+
+from . import _core
+from .domain import Domain
+from .eos import EquationOfState, check_eos
+from .forces import InteractionForce
+from .integrators import Integrator, ModifiedVelocityVerlet
+from .kernels import Kernel
+from .neighbours import VerletNeighbours
+from .params import ParameterError
+from .particles import FLUID, SOLID, ParticleSet
+from .walls import NoWall, WallBoundary
+
+log = logging.getLogger(__name__)
+
+
+def resolve_threads(n_threads: int | None) -> int:
+    """None or -1: OpenMP's default (honours OMP_NUM_THREADS); otherwise n >= 1."""
+    if n_threads is None or n_threads == -1:
+        return max(1, _core.max_threads())
+    if n_threads < 1:
+        raise ParameterError(f"threads: must be >= 1 or -1, got {n_threads}")
+    if not _core.openmp_enabled() and n_threads > 1:
+        log.warning("built without OpenMP: running on 1 thread instead of %d", n_threads)
+        return 1
+    return int(n_threads)
+
+
+class Simulation:
+    """A PF-SPH simulation.
+
+    Parameters
+    ----------
+    particles : fluid and solid particles (kg, m, m/s).
+    domain : box and periodic axes.
+    kernel : smoothing kernel with support h [m].
+    eos : equation of state (rho0 [kg/m^3], c [m/s]).
+    mu : dynamic viscosity [Pa s] of the fluid (Morris 1997 term); 0 disables it.
+    force : pairwise interaction force (surface tension, wetting); None disables it.
+    gravity : body acceleration [m/s^2]; None or zeros disables it.
+    wall : wall boundary for solid particles (default NoWall).
+    integrator : default ModifiedVelocityVerlet() (adaptive dt).
+    skin : Verlet-list skin [m] (default 0.15 h).
+    n_threads : OpenMP threads (None: OMP_NUM_THREADS or all cores).
+    dx : initial particle spacing [m] (used by walls and reports).
+    """
+
+    def __init__(
+        self,
+        particles: ParticleSet,
+        domain: Domain,
+        kernel: Kernel,
+        eos: EquationOfState,
+        *,
+        mu: float = 0.0,
+        force: InteractionForce | None = None,
+        gravity: Sequence[float] | None = None,
+        wall: WallBoundary | None = None,
+        integrator: Integrator | None = None,
+        skin: float | None = None,
+        n_threads: int | None = None,
+        dx: float | None = None,
+        n_table: int = 8193,
+    ) -> None:
+        if mu < 0 or not math.isfinite(mu):
+            raise ParameterError(f"mu: must be >= 0 Pa s, got {mu!r}")
+        self.particles = particles
+        self.domain = domain
+        self.kernel = kernel
+        self.eos = eos
+        self.mu = float(mu)
+        self.force = force if (force is not None and force.active()) else None
+        g = np.zeros(3) if gravity is None else np.asarray(gravity, dtype=float).reshape(3)
+        self.gravity = g
+        self.wall = wall if wall is not None else NoWall()
+        self.integrator = integrator if integrator is not None else ModifiedVelocityVerlet()
+        self.n_threads = resolve_threads(n_threads)
+        self.h = float(kernel.h)
+        self.dx = float(dx) if dx is not None else None
+        self.n_table = n_table
+        self.skin = skin
+        self.time = 0.0
+        self.step = 0
+        self.dt = math.nan
+        self.n_pairs = 0
+        self.reporters: list[Any] = []
+        self.sources: list[Any] = []
+        self.callbacks: list[tuple[int, Callable[[Simulation], None]]] = []
+        self.wall_time = 0.0
+        self._attached = False
+        check_eos(eos)
+
+    # -- set-up ----------------------------------------------------------------
+    def effects(self) -> list[str]:
+        """The physics this scene evaluates, for the run log and summary."""
+        eff = [f"pressure ({self.eos.describe()})"]
+        if self.mu > 0:
+            eff.append(f"viscosity (Morris 1997, mu={self.mu:g} Pa s)")
+        if self.force is not None:
+            eff.append(f"pairwise force ({self.force.describe()})")
+        if np.any(self.gravity != 0):
+            eff.append(f"gravity {self.gravity.tolist()} m/s^2")
+        if self.particles.n_solid:
+            eff.append(f"solid particles ({self.particles.n_solid}), wall {self.wall.describe()}")
+            eff.extend(self.wall.effects())
+        return eff
+
+    def components(self) -> dict[str, str]:
+        return {
+            "kernel": self.kernel.describe() + (" [tabulated]" if self.kernel.uses_table() else ""),
+            "eos": self.eos.describe(),
+            "force": self.force.describe() if self.force is not None else "none",
+            "wall": self.wall.describe(),
+            "integrator": self.integrator.describe(),
+        }
+
+    def attach(self) -> None:
+        """Build compiled twins and the first neighbour list; compute a(t=0)."""
+        if self._attached:
+            return
+        self.ckernel = self.kernel.compiled(self.n_table)
+        self.cforce = self.force.compiled(self.h, self.n_table) if self.force else None
+        self.nlist = VerletNeighbours(self.h, self.skin)
+        self.domain.check_cutoff(self.nlist.cutoff)
+        self._index()
+        self.wall.setup(self)
+        log.info("threads: %d (OpenMP %s)", self.n_threads,
+                 "on" if _core.openmp_enabled() else "off")
+        for k, v in self.components().items():
+            log.info("%s: %s", k, v)
+        for e in self.effects():
+            log.info("effect: %s", e)
+        self._attached = True
+        if not getattr(self, "_restored", False):
+            self.update_forces()
+            self.dt = self.integrator.next_dt(self)
+        else:
+            self.nlist.build(self.particles, self.domain, self.ckernel, self.n_threads,
+                             x_build=self._restored_x_build)
+
+    def _index(self) -> None:
+        ps = self.particles
+        self.fluid_idx = ps.indices(FLUID)
+        self.solid_idx = ps.indices(SOLID)
+        self.moving_idx = self.fluid_idx
+
+    def particles_changed(self) -> None:
+        """Call after adding or removing particles (sources, outlets)."""
+        self._index()
+        self.nlist.invalidate()
+
+    # -- one step ---------------------------------------------------------------
+    def update_density(self) -> None:
+        """Wrap, refresh the neighbour list if needed, then Eq 6 and Eq 7."""
+        ps, nl = self.particles, self.nlist
+        _core.wrap_periodic(ps.x, self.moving_idx, self.domain.cbox)
+        if nl.needs_rebuild(ps, self.moving_idx, self.domain):
+            nl.build(ps, self.domain, self.ckernel, self.n_threads)
+        fl = nl.fluid
+        _core.summation_density(ps.x, ps.m, fl.query, fl.offsets, fl.nbrs, self.ckernel,
+                                self.domain.cbox, ps.rho, None, True, self.n_threads)
+        self.eos.apply(ps.rho, fl.query, ps.p, -math.inf, self.n_threads)
+        sl = nl.solid
+        if len(sl.query):
+            mode = self.wall.solid_pressure
+            if mode == "rho0":
+                ps.rho[sl.query] = self.eos.rho0
+                ps.p[sl.query] = 0.0
+            else:
+                _core.summation_density(ps.x, ps.m, sl.query, sl.offsets, sl.nbrs, self.ckernel,
+                                        self.domain.cbox, ps.rho, nl.solid_base, False,
+                                        self.n_threads)
+                self.eos.apply(ps.rho, sl.query, ps.p, 0.0 if mode == "clamp" else -math.inf,
+                               self.n_threads)
+
+    def update_accelerations(self) -> None:
+        ps, fl = self.particles, self.nlist.fluid
+        self.n_pairs = _core.accelerations(
+            ps.x, ps.vest, ps.rho, ps.p, ps.m, ps.phase, fl.query, fl.offsets, fl.nbrs,
+            self.ckernel, self.domain.cbox, self.mu, self.cforce, self.gravity, ps.a,
+            self.n_threads)
+
+    def update_forces(self) -> None:
+        """Everything between the predictor and the corrector."""
+        self.update_density()
+        self.wall.apply(self)
+        self.update_accelerations()
+
+    def advance(self) -> None:
+        """One time step of Eq 20."""
+        if not self._attached:
+            self.attach()
+        dt = self.dt
+        self.integrator.predict(self, dt)
+        self.update_forces()
+        self.integrator.correct(self, dt)
+        self.time += dt
+        self.step += 1
+        for src in self.sources:
+            src.apply(self)
+        self.dt = self.integrator.next_dt(self)
+        if not math.isfinite(self.dt) or self.dt <= 0:
+            raise FloatingPointError(f"time step became {self.dt!r} at step {self.step}")
+
+    # -- running ------------------------------------------------------------------
+    def add_reporter(self, reporter: Any) -> None:
+        self.reporters.append(reporter)
+
+    def add_callback(self, every_steps: int, fn: Callable[[Simulation], None]) -> None:
+        """Call fn(sim) every `every_steps` steps (analysis hooks)."""
+        if every_steps < 1:
+            raise ValueError("every_steps must be >= 1")
+        self.callbacks.append((int(every_steps), fn))
+
+    def run(self, t_end: float | None = None, n_steps: int | None = None) -> None:
+        """Advance until simulated time t_end [s] and/or for n_steps more steps."""
+        if t_end is None and n_steps is None:
+            raise ValueError("give t_end and/or n_steps")
+        self.attach()
+        stop_step = self.step + n_steps if n_steps is not None else None
+        for r in self.reporters:
+            r.start(self, t_end, stop_step)
+        t0 = _time.perf_counter()
+        steps0 = self.step
+        try:
+            while True:
+                if t_end is not None and self.time >= t_end * (1 - 1e-12):
+                    break
+                if stop_step is not None and self.step >= stop_step:
+                    break
+                self.advance()
+                for every, fn in self.callbacks:
+                    if self.step % every == 0:
+                        fn(self)
+                for r in self.reporters:
+                    r.after_step(self)
+                self._check_finite()
+        finally:
+            self.wall_time += _time.perf_counter() - t0
+            self.last_run_steps = self.step - steps0
+            for r in self.reporters:
+                r.finish(self)
+
+    def _check_finite(self) -> None:
+        if self.step % 50 == 0:
+            ps = self.particles
+            if not (np.all(np.isfinite(ps.x[self.moving_idx]))
+                    and np.all(np.isfinite(ps.v[self.moving_idx]))):
+                raise FloatingPointError(f"non-finite positions or velocities at step {self.step}")
+
+    # -- diagnostics ----------------------------------------------------------------
+    def total_mass(self) -> float:
+        return float(np.sum(self.particles.m[self.fluid_idx]))
+
+    def total_momentum(self) -> np.ndarray:
+        ps = self.particles
+        return np.sum(ps.m[self.fluid_idx, None] * ps.v[self.fluid_idx], axis=0)
+
+    def kinetic_energy(self) -> float:
+        ps, i = self.particles, self.fluid_idx
+        return float(0.5 * np.sum(ps.m[i] * np.einsum("ij,ij->i", ps.v[i], ps.v[i])))
+
+    def max_density_error(self) -> float:
+        i = self.fluid_idx
+        if len(i) == 0:
+            return 0.0
+        return float(np.max(np.abs(self.particles.rho[i] / self.eos.rho0 - 1.0)))
+
+    # -- checkpoint state --------------------------------------------------------
+    def get_state(self) -> dict[str, Any]:
+        """Complete state for an exact restart (arrays + scalar attrs)."""
+        arrays = dict(self.particles.arrays())
+        arrays["x_build"] = self.nlist.x_build
+        attrs: dict[str, Any] = {
+            "time": self.time, "step": self.step, "dt": self.dt,
+            "next_id": self.particles.next_id, "wall_time": self.wall_time,
+        }
+        for n, obj in enumerate(self.reporters + self.sources):
+            st = getattr(obj, "state", None)
+            if st is not None:
+                for k, v in st().items():
+                    attrs[f"obj{n}.{k}"] = v
+        return {"arrays": arrays, "attrs": attrs}
+
+    def set_state(self, state: dict[str, Any]) -> None:
+        """Restore a state from get_state(); call before run()."""
+        a, attrs = state["arrays"], state["attrs"]
+        self.particles.set_arrays(a, attrs["next_id"])
+        self.time = float(attrs["time"])
+        self.step = int(attrs["step"])
+        self.dt = float(attrs["dt"])
+        self.wall_time = float(attrs.get("wall_time", 0.0))
+        for n, obj in enumerate(self.reporters + self.sources):
+            rs = getattr(obj, "restore", None)
+            if rs is not None:
+                pre = f"obj{n}."
+                rs({k[len(pre):]: v for k, v in attrs.items() if k.startswith(pre)})
+        self._restored = True
+        self._restored_x_build = np.ascontiguousarray(a["x_build"])
+        if self._attached:
+            self._index()
+            self.nlist.build(self.particles, self.domain, self.ckernel, self.n_threads,
+                             x_build=self._restored_x_build)
