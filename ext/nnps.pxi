@@ -5,7 +5,8 @@
 # cutoff h + skin and reused until a particle has moved skin/2 (Verlet list).
 
 from libc.math cimport floor, fmod, INFINITY
-from libc.stdlib cimport malloc, free
+from libc.stdlib cimport malloc, calloc, realloc, free
+from libc.string cimport memcpy
 from cython.parallel cimport prange
 import numpy as np
 cimport numpy as cnp
@@ -187,6 +188,54 @@ cdef Py_ssize_t scan_row(Py_ssize_t i, const double[:, ::1] x, const int[:, ::1]
     return cnt
 
 
+cdef Py_ssize_t row_bound(Py_ssize_t i, const int[:, ::1] coord, const long long[::1] start,
+                          const int* ncell, const BoxC* box) noexcept nogil:
+    """Upper bound on the row length of i: the particles in its stencil cells."""
+    cdef int cx[3]
+    cdef int cy[3]
+    cdef int cz[3]
+    cdef int nxc, nyc, nzc, a, b, c
+    cdef Py_ssize_t cid, tot = 0
+    nxc = axis_cells(coord[i, 0], ncell[0], box.periodic[0], cx)
+    nyc = axis_cells(coord[i, 1], ncell[1], box.periodic[1], cy)
+    nzc = axis_cells(coord[i, 2], ncell[2], box.periodic[2], cz)
+    for c in range(nzc):
+        for b in range(nyc):
+            for a in range(nxc):
+                cid = (<Py_ssize_t> cz[c] * ncell[1] + cy[b]) * ncell[0] + cx[a]
+                tot += start[cid + 1] - start[cid]
+    return tot
+
+
+cdef int scan_block(Py_ssize_t q0, Py_ssize_t q1, const int[::1] query,
+                    const double[:, ::1] x, const int[:, ::1] coord,
+                    const long long[::1] start, const int[::1] lst, const int* ncell,
+                    const BoxC* box, double rc2, const signed char[::1] phase,
+                    int phase_filter, long long* counts, int** buf_out,
+                    Py_ssize_t* used_out) noexcept nogil:
+    """Rows q0..q1-1 into one growable buffer (private to the block). 0 ok, -1 no memory."""
+    cdef Py_ssize_t cap = 0, used = 0, q, need, cnt
+    cdef int* buf = NULL
+    cdef int* tmp
+    for q in range(q0, q1):
+        need = row_bound(query[q], coord, start, ncell, box)
+        if used + need > cap:
+            cap = 2 * (used + need) + 1024
+            tmp = <int*> realloc(buf, cap * sizeof(int))
+            if tmp == NULL:
+                free(buf)
+                buf_out[0] = NULL
+                return -1
+            buf = tmp
+        cnt = scan_row(query[q], x, coord, start, lst, ncell, box, rc2, phase,
+                       phase_filter, buf + used)
+        counts[q] = cnt
+        used += cnt
+    buf_out[0] = buf
+    used_out[0] = used
+    return 0
+
+
 def query_neighbours(double[:, ::1] x, int[::1] query, int[:, ::1] coord,
                      long long[::1] start, int[::1] lst, int[::1] ncell, CBox box,
                      double cutoff, signed char[::1] phase, int phase_filter=-1,
@@ -194,9 +243,11 @@ def query_neighbours(double[:, ::1] x, int[::1] query, int[:, ::1] coord,
     """CSR neighbour list of the particles in `query` (row q is particle query[q]).
 
     phase_filter = -1 keeps every neighbour, otherwise only that phase.
-    Returns (offsets int64 (nq+1), neighbours int32).
+    Returns (offsets int64 (nq+1), neighbours int32).  The rows are cut into a
+    fixed number of blocks (independent of the thread count), each scanned once
+    into its own buffer and then concatenated: one distance pass, deterministic.
     """
-    cdef Py_ssize_t nq = query.shape[0], q
+    cdef Py_ssize_t nq = query.shape[0], q, b
     cdef double rc2 = cutoff * cutoff
     offs_arr = np.zeros(nq + 1, dtype=np.int64)
     cdef long long[::1] offs = offs_arr
@@ -204,21 +255,53 @@ def query_neighbours(double[:, ::1] x, int[::1] query, int[:, ::1] coord,
     nc[0] = ncell[0]
     nc[1] = ncell[1]
     nc[2] = ncell[2]
-    with nogil:
-        for q in prange(nq, num_threads=n_threads, schedule="static"):
-            offs[q + 1] = scan_row(query[q], x, coord, start, lst, nc, &box.b, rc2,
-                                   phase, phase_filter, NULL)
-    for q in range(nq):
-        offs[q + 1] += offs[q]
-    nb_arr = np.empty(offs[nq], dtype=np.int32)
-    cdef int[::1] nb = nb_arr
-    cdef int* base = &nb[0] if offs[nq] > 0 else NULL
-    if base != NULL:
+    cdef Py_ssize_t nblocks = min(nq, 512) if nq > 0 else 0
+    if nblocks == 0:
+        return offs_arr, np.zeros(0, dtype=np.int32)
+    bounds_arr = (np.arange(nblocks + 1, dtype=np.int64) * nq) // nblocks
+    cdef long long[::1] bounds = bounds_arr
+    cdef int** bufs = <int**> calloc(nblocks, sizeof(int*))
+    cdef Py_ssize_t* used = <Py_ssize_t*> calloc(nblocks, sizeof(Py_ssize_t))
+    cdef int* status = <int*> calloc(nblocks, sizeof(int))
+    cdef long long* counts = &offs[1]
+    cdef int fail = 0
+    if bufs == NULL or used == NULL or status == NULL:
+        free(bufs)
+        free(used)
+        free(status)
+        raise MemoryError()
+    try:
         with nogil:
-            for q in prange(nq, num_threads=n_threads, schedule="static"):
-                scan_row(query[q], x, coord, start, lst, nc, &box.b, rc2, phase,
-                         phase_filter, base + offs[q])
-    return offs_arr, nb_arr
+            for b in prange(nblocks, num_threads=n_threads, schedule="dynamic"):
+                status[b] = scan_block(bounds[b], bounds[b + 1], query, x, coord, start, lst,
+                                       nc, &box.b, rc2, phase, phase_filter, counts,
+                                       &bufs[b], &used[b])
+        for b in range(nblocks):
+            if status[b] != 0:
+                fail = 1
+        if fail:
+            raise MemoryError("neighbour list buffer")
+        for q in range(nq):
+            offs[q + 1] += offs[q]
+        nb_arr = np.empty(offs[nq], dtype=np.int32)
+        if offs[nq] > 0:
+            _concat(nb_arr, bufs, used, bounds, offs, nblocks)
+        return offs_arr, nb_arr
+    finally:
+        for b in range(nblocks):
+            free(bufs[b])
+        free(bufs)
+        free(used)
+        free(status)
+
+
+cdef void _concat(object nb_arr, int** bufs, Py_ssize_t* used, long long[::1] bounds,
+                  long long[::1] offs, Py_ssize_t nblocks):
+    cdef int[::1] nb = nb_arr
+    cdef Py_ssize_t b
+    for b in range(nblocks):
+        if used[b] > 0:
+            memcpy(&nb[offs[bounds[b]]], bufs[b], used[b] * sizeof(int))
 
 
 def max_displacement(double[:, ::1] x, double[:, ::1] x0, int[::1] idx, CBox box):

@@ -35,15 +35,17 @@ class VerletNeighbours:
 
     Parameters
     ----------
-    h : kernel support [m]; skin : extra search radius [m] (default 0.15 h).
+    h : kernel support [m]; skin : extra search radius [m] (default 0.15 h);
+    sort : keep particles in cell order for memory locality.
     """
 
-    def __init__(self, h: float, skin: float | None = None) -> None:
+    def __init__(self, h: float, skin: float | None = None, sort: bool = True) -> None:
         self.h = float(h)
         self.skin = 0.15 * self.h if skin is None else float(skin)
         if self.skin < 0:
             raise ValueError("skin must be >= 0")
         self.cutoff = self.h + self.skin
+        self.sort = sort
         self.x_build: np.ndarray | None = None
         self.n_builds = 0
         self.fluid: NeighbourList | None = None
@@ -58,12 +60,25 @@ class VerletNeighbours:
         return _core.max_displacement(ps.x, self.x_build, fluid_idx, domain.cbox) > 0.5 * self.skin
 
     def build(self, ps: ParticleSet, domain: Domain, kernel: _core.CKernel, n_threads: int,
-              x_build: np.ndarray | None = None) -> None:
-        """(Re)build every list from positions `x_build` (default: current positions)."""
+              x_build: np.ndarray | None = None) -> bool:
+        """(Re)build every list from positions `x_build` (default: current positions).
+
+        Particles are first put in cell order (a stable counting sort), so that the
+        neighbours of a particle sit close together in memory.  Returns True when
+        that reordered the particle arrays (indices held elsewhere are then stale).
+        Rebuilding from the same positions again is a no-op reorder, which keeps a
+        restart from ``x_build`` exact.
+        """
         x = np.ascontiguousarray(ps.x if x_build is None else x_build)
         domain.check_cutoff(self.cutoff)
         ncell, size = _core.cell_grid(domain.lo, domain.hi, domain.periodic, self.cutoff)
         coord, start, lst = _core.bin_particles(x, domain.lo, ncell, size)
+        reordered = self.sort and not np.array_equal(lst, np.arange(len(lst), dtype=np.int32))
+        if reordered:
+            ps.permute(lst)
+            x = np.ascontiguousarray(x[lst])
+            coord = np.ascontiguousarray(coord[lst])
+            lst = np.arange(len(lst), dtype=np.int32)
         fluid_idx = np.flatnonzero(ps.phase == FLUID).astype(np.int32)
         offs, nb = _core.query_neighbours(x, fluid_idx, coord, start, lst, ncell, domain.cbox,
                                           self.cutoff, ps.phase, -1, n_threads)
@@ -83,6 +98,7 @@ class VerletNeighbours:
             self.solid_base = np.zeros(0)
         self.x_build = x.copy()
         self.n_builds += 1
+        return reordered
 
     def _solid_solid_density(self, ps, domain, kernel, active, x, coord, start, lst, ncell,
                              n_threads) -> np.ndarray:

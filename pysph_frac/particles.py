@@ -78,6 +78,11 @@ class ParticleSet:
         for name in FIELDS:
             setattr(self, name, np.ascontiguousarray(getattr(self, name)[keep]))
 
+    def permute(self, order: np.ndarray) -> None:
+        """Reorder every array: new particle k is old particle order[k]."""
+        for name in FIELDS:
+            setattr(self, name, np.ascontiguousarray(getattr(self, name)[order]))
+
     def indices(self, phase: int) -> np.ndarray:
         return np.flatnonzero(self.phase == phase).astype(np.int32)
 

@@ -154,8 +154,7 @@ class Simulation:
             self.update_forces()
             self.dt = self.integrator.next_dt(self)
         else:
-            self.nlist.build(self.particles, self.domain, self.ckernel, self.n_threads,
-                             x_build=self._restored_x_build)
+            self._rebuild_from(self._restored_x_build)
 
     def _index(self) -> None:
         ps = self.particles
@@ -174,7 +173,8 @@ class Simulation:
         ps, nl = self.particles, self.nlist
         _core.wrap_periodic(ps.x, self.moving_idx, self.domain.cbox)
         if nl.needs_rebuild(ps, self.moving_idx, self.domain):
-            nl.build(ps, self.domain, self.ckernel, self.n_threads)
+            if nl.build(ps, self.domain, self.ckernel, self.n_threads):
+                self._index()
         fl = nl.fluid
         _core.summation_density(ps.x, ps.m, fl.query, fl.offsets, fl.nbrs, self.ckernel,
                                 self.domain.cbox, ps.rho, None, True, self.n_threads)
@@ -317,6 +317,10 @@ class Simulation:
         self._restored = True
         self._restored_x_build = np.ascontiguousarray(a["x_build"])
         if self._attached:
-            self._index()
-            self.nlist.build(self.particles, self.domain, self.ckernel, self.n_threads,
-                             x_build=self._restored_x_build)
+            self._rebuild_from(self._restored_x_build)
+
+    def _rebuild_from(self, x_build: np.ndarray) -> None:
+        self._index()
+        self.nlist.build(self.particles, self.domain, self.ckernel, self.n_threads,
+                         x_build=x_build)
+        self._index()

@@ -1,0 +1,90 @@
+"""`pysph-frac bench`: particle-steps and pair interactions per second.
+
+Case (issue 2): a periodic box of n^3 fluid particles on a perturbed cubic
+lattice (default n = 40: 64,000 particles, N = 40 -> ~170 neighbours), full PF
+physics (pressure, Morris viscosity, pairwise force, gravity off), 1 and 2 threads.
+The timed loop excludes set-up; the neighbour-list rebuilds it triggers are included.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import time
+
+import numpy as np
+
+from . import _core
+from .domain import Domain
+from .eos import Tait
+from .forces import PairwiseForce2019
+from .kernels import WendlandC2, support_from_n
+from .particles import ParticleSet
+from .simulation import Simulation
+
+
+def build_case(n: int = 40, dx: float = 2e-4, threads: int = 1, seed: int = 0,
+               pf: bool = True) -> Simulation:
+    rng = np.random.default_rng(seed)
+    g = (np.arange(n) + 0.5) * dx
+    x = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
+    x += rng.normal(0.0, 0.02 * dx, x.shape)
+    ps = ParticleSet.from_arrays(x, 1000.0 * dx**3)
+    ps.v[:] = rng.normal(0.0, 0.01, ps.v.shape)
+    L = n * dx
+    force = PairwiseForce2019(s_ff=1.5e-5, s_sf=0.0) if pf else None
+    return Simulation(ps, Domain([0, 0, 0], [L, L, L], [True] * 3),
+                      WendlandC2(h=support_from_n(dx)), Tait(c=10.0), mu=1.296e-3,
+                      force=force, n_threads=threads)
+
+
+def run_case(n: int, threads: int, steps: int, pf: bool = True) -> dict:
+    sim = build_case(n, threads=threads, pf=pf)
+    sim.attach()
+    sim.run(n_steps=5)  # warm-up
+    b0 = sim.nlist.n_builds
+    t0 = time.perf_counter()
+    pairs = 0
+    for _ in range(steps):
+        sim.advance()
+        pairs += sim.n_pairs
+    wall = time.perf_counter() - t0
+    nf = sim.particles.n_fluid
+    return {
+        "particles": nf, "threads": threads, "steps": steps, "pf": pf, "wall_s": wall,
+        "particle_steps_per_s": nf * steps / wall,
+        "particle_steps_per_s_per_thread": nf * steps / wall / threads,
+        "pairs_per_s": pairs / wall,
+        "neighbours_per_particle": pairs / steps / nf,
+        "list_rebuilds": sim.nlist.n_builds - b0,
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="pysph-frac bench", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--n", type=int, default=40, help="lattice points per axis (n^3 particles)")
+    ap.add_argument("--steps", type=int, default=20)
+    ap.add_argument("--threads", type=int, nargs="+", default=[1, 2])
+    ap.add_argument("--no-pf", action="store_true", help="switch the pairwise force off")
+    ap.add_argument("--json", help="write results to this file")
+    a = ap.parse_args(argv)
+    print(f"machine: {platform.processor() or platform.machine()}, "
+          f"{_core.max_threads()} OpenMP threads available, OpenMP={_core.openmp_enabled()}")
+    results = []
+    for t in a.threads:
+        r = run_case(a.n, t, a.steps, pf=not a.no_pf)
+        results.append(r)
+        print(f"threads={t}: {r['particles']} particles, {r['neighbours_per_particle']:.1f} "
+              f"neighbours, {r['particle_steps_per_s']:.3e} particle-steps/s "
+              f"({r['particle_steps_per_s_per_thread']:.3e} per thread), "
+              f"{r['pairs_per_s']:.3e} pairs/s, {r['list_rebuilds']} list rebuilds")
+    if a.json:
+        with open(a.json, "w") as fh:
+            json.dump(results, fh, indent=2)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
