@@ -59,7 +59,7 @@ cdef void phase_row(int i, Py_ssize_t q, const double[:, ::1] x, const double[::
                     const double[::1] rho, const signed char[::1] phase,
                     const long long[::1] offs, const int[::1] nb, const KernelC* kp,
                     const BoxC* box, double[::1] n_f, double[::1] n_s,
-                    double[:, ::1] grad_c) noexcept nogil:
+                    double[:, ::1] grad_c, int grad_phase) noexcept nogil:
     cdef double sf = 0.0, ss = 0.0, gx = 0.0, gy = 0.0, gz = 0.0
     cdef double r2, r, fr, h2 = kp.h * kp.h, w0 = kernel_w(kp, 0.0)
     cdef double d[3]
@@ -77,12 +77,13 @@ cdef void phase_row(int i, Py_ssize_t q, const double[:, ::1] x, const double[::
         r = sqrt(r2)
         if phase[j] == 0:
             sf += kernel_w(kp, r)
+        else:
+            ss += kernel_w(kp, r)
+        if phase[j] == grad_phase:
             fr = kernel_fr(kp, r) * m[j] / rho[j]
             gx += fr * d[0]
             gy += fr * d[1]
             gz += fr * d[2]
-        else:
-            ss += kernel_w(kp, r)
     n_f[q] = sf
     n_s[q] = ss
     grad_c[q, 0] = gx
@@ -93,16 +94,19 @@ cdef void phase_row(int i, Py_ssize_t q, const double[:, ::1] x, const double[::
 def phase_densities(double[:, ::1] x, double[::1] m, double[::1] rho,
                     signed char[::1] phase, int[::1] query, long long[::1] offs,
                     int[::1] nb, CKernel kernel, CBox box, double[::1] n_f,
-                    double[::1] n_s, double[:, ::1] grad_c, int n_threads=1):
-    """Per row q: n_f, n_s (Eq 12, self included) and the colour gradient (Eq 17-18).
+                    double[::1] n_s, double[:, ::1] grad_c, int n_threads=1,
+                    int grad_phase=0):
+    """Per row q: n_f, n_s (Eq 12, self included) and a colour gradient (Eq 17-18).
 
-    grad_c[q] = sum_{j fluid} (m_j/rho_j) grad_i W(r_ij); outputs are indexed by row.
+    grad_c[q] = sum_{j of phase grad_phase} (m_j/rho_j) grad_i W(r_ij) (0: the fluid
+    colour of Eq 18; 1: the solid colour); outputs are indexed by row.
     """
     cdef Py_ssize_t nq = query.shape[0], q
     cdef const KernelC* kp = &kernel.k
     with nogil:
         for q in prange(nq, num_threads=n_threads, schedule="static"):
-            phase_row(query[q], q, x, m, rho, phase, offs, nb, kp, &box.b, n_f, n_s, grad_c)
+            phase_row(query[q], q, x, m, rho, phase, offs, nb, kp, &box.b, n_f, n_s, grad_c,
+                      grad_phase)
 
 
 def tait_pressure(double[::1] rho, int[::1] idx, double rho0, double c, double gamma,

@@ -51,6 +51,7 @@ class VerletNeighbours:
         self.fluid: NeighbourList | None = None
         self.solid: NeighbourList | None = None
         self.solid_base: np.ndarray | None = None  # solid-solid density part per active row
+        self._near_wall: NeighbourList | None = None
 
     def needs_rebuild(self, ps: ParticleSet, fluid_idx: np.ndarray, domain: Domain) -> bool:
         if self.x_build is None or self.x_build.shape != ps.x.shape:
@@ -83,6 +84,7 @@ class VerletNeighbours:
         offs, nb = _core.query_neighbours(x, fluid_idx, coord, start, lst, ncell, domain.cbox,
                                           self.cutoff, ps.phase, -1, n_threads)
         self.fluid = NeighbourList(offs, nb, fluid_idx)
+        self._phase = ps.phase
         has_solid = bool(np.any(ps.phase == SOLID))
         if has_solid:
             sel = nb[ps.phase[nb] == SOLID]
@@ -96,6 +98,7 @@ class VerletNeighbours:
             self.solid = NeighbourList(np.zeros(1, np.int64), np.zeros(0, np.int32),
                                        np.zeros(0, np.int32))
             self.solid_base = np.zeros(0)
+        self._near_wall = None
         self.x_build = x.copy()
         self.n_builds += 1
         return reordered
@@ -113,6 +116,23 @@ class VerletNeighbours:
             _core.summation_density(x, ps.m, need, o, n, kernel, domain.cbox, ps.rho_ss, None,
                                     True, n_threads)
         return np.ascontiguousarray(ps.rho_ss[active])
+
+    def near_wall_rows(self) -> NeighbourList | None:
+        """Sub-list of the fluid rows that have at least one solid neighbour (cached)."""
+        if self._near_wall is None and self.fluid is not None:
+            fl = self.fluid
+            counts = np.diff(fl.offsets)
+            row = np.repeat(np.arange(len(fl.query)), counts)
+            has = np.bincount(row, weights=(self._phase[fl.nbrs] == SOLID),
+                              minlength=len(fl.query)) > 0
+            sel = np.flatnonzero(has)
+            lens = counts[sel]
+            offs = np.zeros(len(sel) + 1, dtype=np.int64)
+            np.cumsum(lens, out=offs[1:])
+            take = np.repeat(fl.offsets[sel] - offs[:-1], lens) + np.arange(offs[-1])
+            self._near_wall = NeighbourList(offs, np.ascontiguousarray(fl.nbrs[take]),
+                                            np.ascontiguousarray(fl.query[sel]))
+        return self._near_wall
 
     def invalidate(self) -> None:
         """Force a rebuild (after insertion or removal of particles)."""

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-from .params import Component, Param
+from .params import Component, Param, ParameterError
 from .registry import register
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -52,3 +52,98 @@ class NoWall(WallBoundary):
     """No wall treatment; solid particles (if any) still enter density and forces."""
 
     params = (_SOLID_P,)
+
+
+@register("wall", "particles")
+class PlainParticleWall(NoWall):
+    """Plain particle wall: solids enter the density sum, pressure, viscous (no-slip)
+    and s_sf pairwise terms, with no bounce-back.  Relies on pressure alone to stop
+    penetration; the baseline against which the proximity-ratio wall is judged."""
+
+
+@register("wall", "proximity_ratio")
+class ProximityRatioWall(WallBoundary):
+    r"""Proximity-ratio wall of Shigorina et al. (2019), Eqs 12-19.
+
+    For each fluid particle i with solid neighbours:
+
+    .. math::
+        n_i^\chi = \sum_j \delta_{\chi\psi_j} W_{ij},\quad
+        \varphi_i = \frac{n_i^f}{n_i^f + n_i^s}
+
+    and if :math:`\varphi_i <` ``threshold`` (0.5: the particle has crossed the
+    fluid-solid interface) it is returned along the wall normal and reflected:
+
+    .. math:: \mathbf r_i \leftarrow \mathbf r_i + w(1-2\varphi_i)\,\Delta x\,\hat{\mathbf n}_i,
+              \qquad \mathbf v_i \leftarrow -\mathbf v_i,\quad \tilde{\mathbf v}_i
+              \leftarrow -\tilde{\mathbf v}_i
+
+    Choices where the paper is silent (physics.md §6 [RECON]):
+
+    - ``guard_solid_fraction``: bounce only if also :math:`n_i^s > g\,n_0` with
+      :math:`n_0 = \rho_0/m` the bulk number density.  A particle outside the wall has
+      :math:`n^s < n_0/2` whatever fluid surrounds it, so thin films and contact
+      lines (low :math:`n^f`, hence low φ) never trigger falsely.  Default 0.5.
+    - ``normal``: "solid" uses :math:`\hat n = -\nabla c_s/|\nabla c_s|` (away from the
+      solid, insensitive to missing fluid); "fluid" uses Eq 18, :math:`\nabla c_f`
+      (the paper's), which tilts towards the fluid bulk at contact lines.
+      Default "solid".
+    - ``dx``: the Δx of Eq 19 [m]; default: the Simulation's dx.
+    """
+
+    params = (
+        _SOLID_P,
+        Param("w", "1", "bounce-back return factor", default=1.0, low=0.0, high=2.0),
+        Param("threshold", "1", "proximity ratio below which a particle bounces", default=0.5,
+              low=0.0, low_open=True, high=1.0),
+        Param("guard_solid_fraction", "1", "also require n_s > this x n0", default=0.5,
+              low=0.0, high=1.0),
+        Param("normal", "", "wall normal: 'solid' or 'fluid' colour gradient", default="solid",
+              kind="str", choices=("solid", "fluid")),
+        Param("dx", "m", "particle spacing in Eq 19 (None: the Simulation's)", default=None,
+              low=0.0, low_open=True, allow_none=True),
+    )
+
+    def setup(self, sim: Simulation) -> None:
+        self._dx = self.dx if self.dx is not None else sim.dx
+        if self._dx is None:
+            raise ParameterError("ProximityRatioWall needs dx (give it, or Simulation(dx=...))")
+        self.n_bounced = 0        # cumulative count of bounce-backs
+        self.last_phi = None
+
+    def effects(self) -> list[str]:
+        return [f"proximity-ratio bounce-back (phi < {self.threshold:g}, "
+                f"normal from {self.normal} colour)"]
+
+    def apply(self, sim: Simulation) -> None:
+        import numpy as np
+
+        from . import _core
+
+        rows = sim.nlist.near_wall_rows()
+        if rows is None or len(rows.query) == 0:
+            return
+        ps = sim.particles
+        nq = len(rows.query)
+        n_f = np.empty(nq)
+        n_s = np.empty(nq)
+        grad_c = np.empty((nq, 3))
+        _core.phase_densities(ps.x, ps.m, ps.rho, ps.phase, rows.query, rows.offsets,
+                              rows.nbrs, sim.ckernel, sim.domain.cbox, n_f, n_s, grad_c,
+                              sim.n_threads, 1 if self.normal == "solid" else 0)
+        phi = n_f / (n_f + n_s)
+        n0 = sim.eos.rho0 / ps.m[rows.query]
+        hit = (phi < self.threshold) & (n_s > self.guard_solid_fraction * n0)
+        self.last_phi = (rows.query, phi)
+        if not np.any(hit):
+            return
+        i = rows.query[hit]
+        g = grad_c[hit]
+        if self.normal == "solid":
+            g = -g
+        norm = np.linalg.norm(g, axis=1)
+        nhat = np.divide(g, norm[:, None], out=np.zeros_like(g), where=norm[:, None] > 0)
+        ps.x[i] += (self.w * (1.0 - 2.0 * phi[hit]) * self._dx)[:, None] * nhat
+        ps.v[i] *= -1.0
+        ps.vest[i] *= -1.0
+        self.n_bounced += int(len(i))
