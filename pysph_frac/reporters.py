@@ -125,7 +125,11 @@ class CheckpointReporter(Reporter):
 
     def start(self, sim: Any, t_end: float | None, stop_step: int | None) -> None:
         self.out_dir.mkdir(parents=True, exist_ok=True)
-        self.index = max(self.index, 1)   # no checkpoint of the initial state
+        if self.index == 0:  # no checkpoint of the initial state: first one at every_time
+            self.index = 1
+            if self.every_time is not None:
+                self.next_time = (math.floor(sim.time / self.every_time * (1 + 1e-9)) + 1) \
+                    * self.every_time
 
     def report(self, sim: Any) -> None:
         self.write(sim)
@@ -181,6 +185,7 @@ def summary(sim: Any, extra: dict[str, Any] | None = None) -> dict[str, Any]:
     steps = sim.step
     nf = sim.particles.n_fluid
     run_steps = getattr(sim, "last_run_steps", steps)
+    run_wall = getattr(sim, "last_run_wall", wall)
     out = {
         "pysph_frac_version": __version__,
         "steps": steps,
@@ -190,7 +195,7 @@ def summary(sim: Any, extra: dict[str, Any] | None = None) -> dict[str, Any]:
         "particles": n,
         "fluid_particles": nf,
         "solid_particles": sim.particles.n_solid,
-        "particle_steps_per_s": (nf * run_steps / wall) if wall > 0 else None,
+        "particle_steps_per_s": (nf * run_steps / run_wall) if run_wall > 0 else None,
         "pairs_last_step": sim.n_pairs,
         "total_mass_kg": sim.total_mass(),
         "total_momentum_kg_m_s": sim.total_momentum().tolist(),
@@ -262,10 +267,8 @@ class ProgressReporter(Reporter):
             f = self._fraction(sim)
             el = now - self.t0
             eta = el * (1 - f) / f if f > 0 else math.nan
-            print(f"step {sim.step}  t={sim.time:.5g} s  dt={sim.dt:.3g} s  "
-                  f"{100 * f:5.1f}%  ETA {eta:6.0f} s  "
-                  f"max|rho/rho0-1|={sim.max_density_error():.3g}",
-                  file=self.stream, flush=True)
+            log.info("step %d  t=%.5g s  dt=%.3g s  %5.1f%%  ETA %.0f s  max|rho/rho0-1|=%.3g",
+                     sim.step, sim.time, sim.dt, 100 * f, eta, sim.max_density_error())
 
     def finish(self, sim: Any) -> None:
         if self.bar is not None:

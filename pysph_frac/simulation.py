@@ -240,7 +240,9 @@ class Simulation:
         for r in self.reporters:
             r.start(self, t_end, stop_step)
         t0 = _time.perf_counter()
+        wall0 = self.wall_time
         steps0 = self.step
+        self.last_run_steps, self.last_run_wall = 0, 0.0
         try:
             while True:
                 if t_end is not None and self.time >= t_end * (1 - 1e-12):
@@ -248,6 +250,9 @@ class Simulation:
                 if stop_step is not None and self.step >= stop_step:
                     break
                 self.advance()
+                self.last_run_wall = _time.perf_counter() - t0
+                self.last_run_steps = self.step - steps0
+                self.wall_time = wall0 + self.last_run_wall
                 for every, fn in self.callbacks:
                     if self.step % every == 0:
                         fn(self)
@@ -255,7 +260,8 @@ class Simulation:
                     r.after_step(self)
                 self._check_finite()
         finally:
-            self.wall_time += _time.perf_counter() - t0
+            self.last_run_wall = _time.perf_counter() - t0
+            self.wall_time = wall0 + self.last_run_wall
             self.last_run_steps = self.step - steps0
             for r in self.reporters:
                 r.finish(self)
@@ -287,19 +293,29 @@ class Simulation:
 
     # -- checkpoint state --------------------------------------------------------
     def get_state(self) -> dict[str, Any]:
-        """Complete state for an exact restart (arrays + scalar attrs)."""
-        arrays = dict(self.particles.arrays())
-        arrays["x_build"] = self.nlist.x_build
+        """Complete state for an exact restart (a snapshot: arrays are copies)."""
+        arrays = {k: v.copy() for k, v in self.particles.arrays().items()}
+        arrays["x_build"] = self.nlist.x_build.copy()
         attrs: dict[str, Any] = {
             "time": self.time, "step": self.step, "dt": self.dt,
             "next_id": self.particles.next_id, "wall_time": self.wall_time,
         }
-        for n, obj in enumerate(self.reporters + self.sources):
-            st = getattr(obj, "state", None)
-            if st is not None:
-                for k, v in st().items():
-                    attrs[f"obj{n}.{k}"] = v
+        for key, obj in self._stateful():
+            for k, v in obj.state().items():
+                attrs[f"{key}.{k}"] = v
         return {"arrays": arrays, "attrs": attrs}
+
+    def _stateful(self) -> list[tuple[str, Any]]:
+        """(key, object) of reporters/sources with state; keys are stable across runs."""
+        out, seen = [], {}
+        for obj in self.reporters + self.sources:
+            if getattr(obj, "state", None) is None:
+                continue
+            base = getattr(obj, "state_key", None) or type(obj).__name__
+            n = seen.get(base, 0)
+            seen[base] = n + 1
+            out.append((base if n == 0 else f"{base}{n}", obj))
+        return out
 
     def set_state(self, state: dict[str, Any]) -> None:
         """Restore a state from get_state(); call before run()."""
@@ -309,11 +325,9 @@ class Simulation:
         self.step = int(attrs["step"])
         self.dt = float(attrs["dt"])
         self.wall_time = float(attrs.get("wall_time", 0.0))
-        for n, obj in enumerate(self.reporters + self.sources):
-            rs = getattr(obj, "restore", None)
-            if rs is not None:
-                pre = f"obj{n}."
-                rs({k[len(pre):]: v for k, v in attrs.items() if k.startswith(pre)})
+        for key, obj in self._stateful():
+            pre = f"{key}."
+            obj.restore({k[len(pre):]: v for k, v in attrs.items() if k.startswith(pre)})
         self._restored = True
         self._restored_x_build = np.ascontiguousarray(a["x_build"])
         if self._attached:

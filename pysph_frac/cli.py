@@ -1,0 +1,309 @@
+"""Command line: ``pysph-frac run|check|bench``.
+
+Exit codes: 0 success, 1 failure (traceback only with ``--log-level DEBUG``),
+2 bad input (scene, arguments, resume mismatch), 130 interrupted (Ctrl-C).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import importlib
+import logging
+import math
+import sys
+import traceback
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+from typing import Any
+
+from .params import ParameterError
+
+log = logging.getLogger("pysph_frac.cli")
+
+EXIT_OK, EXIT_FAIL, EXIT_INPUT, EXIT_INTERRUPT = 0, 1, 2, 130
+_LEVELS = ("DEBUG", "INFO", "WARNING", "ERROR")
+
+
+class _InputError(Exception):
+    """Bad input detected by the CLI itself (exit 2, message only)."""
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="pysph-frac",
+        description="Pairwise-force SPH (PF-SPH) for water in rock fractures.",
+        epilog="Exit codes: 0 ok, 1 failure, 2 bad input, 130 interrupted.",
+    )
+    sub = p.add_subparsers(dest="command", metavar="{run,check,bench}")
+    sub.required = True
+
+    r = sub.add_parser("run", help="run a scene (default: the built-in droplet scene)",
+                       description="Validate a TOML scene, then run it, writing VTU frames, "
+                                   "checkpoints, summary.json and run.log to the output folder.")
+    r.add_argument("scene", nargs="?", metavar="SCENE.toml",
+                   help="scene file (default: the built-in default scene)")
+    r.add_argument("--out", metavar="DIR", help="output folder (default: [output] dir)")
+    r.add_argument("--threads", type=int, metavar="N",
+                   help="OpenMP threads, -1 = all (default: [run] threads)")
+    r.add_argument("--t-end", type=float, metavar="S", dest="t_end",
+                   help="simulated end time in s (overrides [run] t_end)")
+    r.add_argument("--steps", type=int, metavar="N",
+                   help="stop at this total step count (overrides [run] steps)")
+    r.add_argument("--resume", action="store_true",
+                   help="continue from the latest checkpoint in the output folder")
+    r.add_argument("--force", action="store_true",
+                   help="with --resume: accept a checkpoint whose scene differs")
+    r.add_argument("--overwrite", action="store_true",
+                   help="start afresh even if the output folder holds checkpoints "
+                        "(they are deleted)")
+    r.add_argument("--log-level", default="INFO", type=str.upper, choices=_LEVELS,
+                   metavar="LEVEL", help="DEBUG, INFO (default), WARNING or ERROR")
+
+    c = sub.add_parser("check", help="validate a scene and print what it would run",
+                       description="Validate a scene without running or writing anything.")
+    c.add_argument("scene", nargs="?", metavar="SCENE.toml",
+                   help="scene file (default: the built-in default scene)")
+    c.add_argument("--log-level", default="WARNING", type=str.upper, choices=_LEVELS,
+                   metavar="LEVEL", help="DEBUG, INFO, WARNING (default) or ERROR")
+
+    sub.add_parser("bench", help="benchmarks (pysph_frac.bench); arguments are passed on",
+                   add_help=False)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``pysph-frac``; returns the exit code."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        try:
+            if argv and argv[0] == "bench":
+                return _bench(argv[1:])
+            args = _parser().parse_args(argv)
+        except SystemExit as exc:  # argparse: --help (0) or a usage error (2)
+            if exc.code is None:
+                return EXIT_OK
+            return int(exc.code) if isinstance(exc.code, int) else EXIT_INPUT
+        if args.command == "check":
+            return _check(args)
+        return _run(args)
+    except KeyboardInterrupt:
+        _err("interrupted")
+        return EXIT_INTERRUPT
+
+
+# -- helpers ------------------------------------------------------------------------------------
+def _err(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+def _load(scene_arg: str | None) -> Any:
+    from .scene import load_default_scene, load_scene
+
+    return load_default_scene() if scene_arg is None else load_scene(scene_arg)
+
+
+@contextlib.contextmanager
+def _logging(level: str, log_file: Path | None = None) -> Iterator[None]:
+    """A stderr handler (and run.log) on the "pysph_frac" logger, removed afterwards."""
+    logger = logging.getLogger("pysph_frac")
+    old_level = logger.level
+    handlers: list[logging.Handler] = []
+    sh = logging.StreamHandler(sys.stderr)
+    sh.setFormatter(logging.Formatter("%(levelname)s: %(message)s"))
+    handlers.append(sh)
+    if log_file is not None:
+        fh = logging.FileHandler(log_file, encoding="utf-8")
+        fh.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
+        handlers.append(fh)
+    logger.setLevel(getattr(logging, level))
+    for h in handlers:
+        logger.addHandler(h)
+    try:
+        yield
+    finally:
+        for h in handlers:
+            logger.removeHandler(h)
+            h.close()
+        logger.setLevel(old_level)
+
+
+@contextlib.contextmanager
+def _tqdm_safe_logging() -> Iterator[None]:
+    """Keep log lines from breaking a tqdm bar (only when stderr is a terminal)."""
+    try:
+        from tqdm.contrib.logging import logging_redirect_tqdm
+    except ImportError:
+        yield
+        return
+    if sys.stderr.isatty():
+        with logging_redirect_tqdm(loggers=[logging.getLogger("pysph_frac")]):
+            yield
+    else:
+        yield
+
+
+def _fmt_t(x: float | None) -> str:
+    return "unset" if x is None else f"{x:.6g} s"
+
+
+# -- check ------------------------------------------------------------------------------------
+def _check(args: argparse.Namespace) -> int:
+    from .scene import SceneError
+
+    with _logging(args.log_level):
+        try:
+            scene = _load(args.scene)
+            sim = scene.make_simulation()
+            sim.attach()
+        except (SceneError, ParameterError) as exc:
+            _err(str(exc))
+            return EXIT_INPUT
+        except Exception as exc:
+            _err(f"error: {type(exc).__name__}: {exc}")
+            if args.log_level == "DEBUG":
+                traceback.print_exc()
+            return EXIT_FAIL
+        dx, h = scene.dx, scene.h
+        print(f"scene {scene.name!r} ({scene.source}): OK")
+        blocks = ", ".join(f"{p} {s} {n}" for p, s, n in scene.block_counts())
+        print(f"  particles: {scene.n_fluid} fluid, {scene.n_solid} solid ({blocks})")
+        print(f"  dx = {dx:.6g} m, h = {h:.6g} m (h/dx = {h / dx:.4g}, "
+              f"~{4 / 3 * math.pi * (h / dx) ** 3:.0f} neighbours in the support)")
+        d = scene.config["domain"]
+        print(f"  domain: lo {list(d['lo'])} m, hi {list(d['hi'])} m, periodic "
+              f"{list(d['periodic'])}")
+        for k, v in sim.components().items():
+            print(f"  {k}: {v}")
+        for e in sim.effects():
+            print(f"  effect: {e}")
+        dt = sim.dt
+        lims = getattr(sim.integrator, "limits", None)
+        extra = ""
+        if callable(lims):
+            extra = " (" + ", ".join(f"{k} {v:.3g} s" for k, v in lims(sim).items()) + ")"
+        print(f"  dt at t = 0: {dt:.4g} s{extra}")
+        t_end, steps = scene.t_end, scene.steps
+        n_est = [x for x in (steps, None if t_end is None else math.ceil(t_end / dt))
+                 if x is not None]
+        print(f"  t_end = {_fmt_t(t_end)}, steps = {steps if steps else 'unset'}: about "
+              f"{min(n_est)} steps at that dt")
+        print(f"  output: {scene.out_dir}")
+    return EXIT_OK
+
+
+# -- run ----------------------------------------------------------------------------------------
+def _run(args: argparse.Namespace) -> int:
+    from .io.checkpoint import latest_checkpoint, load_checkpoint
+    from .scene import SceneError, scene_differences
+
+    debug = args.log_level == "DEBUG"
+    # 1. validate everything before anything is written
+    try:
+        scene = _load(args.scene)
+        overrides: dict[str, Any] = {}
+        if args.t_end is not None:
+            overrides["run.t_end"] = args.t_end
+        if args.steps is not None:
+            overrides["run.steps"] = args.steps
+        if args.threads is not None:
+            overrides["run.threads"] = args.threads
+        if args.out is not None:
+            overrides["output.dir"] = args.out
+        if overrides:
+            scene = scene.with_overrides(overrides)
+        if args.force and not args.resume:
+            raise _InputError("--force only applies together with --resume")
+        out = scene.out_dir
+        text = scene.resolved_toml()
+        state = None
+        ck = latest_checkpoint(out)
+        if args.resume:
+            if ck is None:
+                print(f"no checkpoint in {out}: starting a fresh run", file=sys.stderr)
+            else:
+                state = load_checkpoint(ck)
+                diff = scene_differences(state["scene_toml"], text)
+                if diff and not args.force:
+                    raise _InputError(
+                        f"cannot resume from {ck}: its scene differs from the current one in\n  "
+                        + "\n  ".join(diff)
+                        + "\n(use --force to resume anyway)")
+                if diff:
+                    print(f"warning: resuming from {ck} although its scene differs in "
+                          f"{len(diff)} key(s) (--force); output schedules restart by "
+                          "position", file=sys.stderr)
+        elif ck is not None and not args.overwrite:
+            raise _InputError(
+                f"{out} already holds checkpoints of an earlier run (latest: {ck.name}); use "
+                "--resume to continue it, --overwrite to start over, or --out elsewhere")
+    except (SceneError, ParameterError, _InputError) as exc:
+        _err(str(exc))
+        return EXIT_INPUT
+    except (OSError, ValueError) as exc:
+        _err(f"error: {exc}")
+        return EXIT_INPUT
+
+    # 2. set up the output folder and logging, build, run
+    sim = None
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        if args.overwrite and state is None:
+            for old in out.glob("checkpoint_*.h5"):
+                old.unlink()
+    except OSError as exc:
+        _err(f"error: cannot prepare output folder {out}: {exc}")
+        return EXIT_FAIL
+    with _logging(args.log_level, out / "run.log"):
+        try:
+            log.info("scene %r from %s: %d fluid + %d solid particles, dx = %g m, h = %g m",
+                     scene.name, scene.source, scene.n_fluid, scene.n_solid, scene.dx, scene.h)
+            log.debug("resolved scene:\n%s", text)
+            sim, _ = scene.build()
+            if state is not None:
+                sim.set_state(state)
+                log.info("resumed from %s at step %d, t = %.6g s", ck, sim.step, sim.time)
+            kw = scene.run_kwargs(sim)
+            if kw["n_steps"] == 0 or (kw["t_end"] is not None
+                                      and sim.time >= kw["t_end"] * (1 - 1e-12)):
+                log.info("nothing to do: the run is already complete (step %d, t = %.6g s)",
+                         sim.step, sim.time)
+            else:
+                log.info("output: %s", out)
+                with _tqdm_safe_logging():
+                    sim.run(**kw)
+        except KeyboardInterrupt:
+            if sim is not None and sim.step > 0:
+                _err(f"interrupted at step {sim.step}, t = {sim.time:.6g} s; final checkpoint "
+                     f"in {out} (continue with --resume)")
+            else:
+                _err("interrupted before the first step")
+            return EXIT_INTERRUPT
+        except (SceneError, ParameterError) as exc:
+            _err(str(exc))
+            return EXIT_INPUT
+        except Exception as exc:
+            log.error("%s: %s", type(exc).__name__, exc)
+            if debug:
+                traceback.print_exc()
+            return EXIT_FAIL
+    print(f"output: {out}")
+    print(f"summary: {out / 'summary.json'}")
+    return EXIT_OK
+
+
+# -- bench ------------------------------------------------------------------------------------
+def _bench(argv: list[str]) -> int:
+    try:
+        mod = importlib.import_module("pysph_frac.bench")
+    except ModuleNotFoundError as exc:
+        if exc.name not in ("pysph_frac.bench",):
+            raise
+        _err("pysph-frac bench: not available (pysph_frac.bench is not installed)")
+        return EXIT_FAIL
+    rc = mod.main(argv)
+    return int(rc) if rc is not None else EXIT_OK
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,281 @@
+"""Scene files: validation (every error at once), resolution, the TOML writer, building."""
+
+from __future__ import annotations
+
+import copy
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pysph_frac.params import Param
+from pysph_frac.scene import (
+    SHAPES,
+    SceneError,
+    ShapeSpec,
+    dumps_toml,
+    load_default_scene,
+    load_scene,
+    loads_scene,
+    register_shape,
+    scene_differences,
+    scene_from_dict,
+    schema_markdown,
+)
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+DX = 2e-4
+
+TINY: dict = {
+    "run": {"name": "tiny", "steps": 3},
+    "output": {"vtu_every": 1e-6},
+    "domain": {"lo": [-2e-3] * 3, "hi": [2e-3] * 3},
+    "particles": {"dx": DX},
+    "fluid": [{"shape": "sphere", "center": [0.0, 0.0, 0.0], "radius": 4 * DX}],
+    "eos": {"c": 10.0},
+    "force": {"model": "shigorina2019", "s_ff": 1.5e-5},
+}
+
+
+def tiny(**changes: dict | list) -> dict:
+    """TINY with sections updated (dict) or replaced (list)."""
+    d = copy.deepcopy(TINY)
+    for section, value in changes.items():
+        if isinstance(value, dict):
+            d.setdefault(section, {}).update(value)
+        else:
+            d[section] = value
+    return d
+
+
+def errors_of(d: dict) -> list[str]:
+    with pytest.raises(SceneError) as ei:
+        scene_from_dict(d, source="s.toml")
+    msg = str(ei.value)
+    assert all(line.startswith("s.toml: ") for line in msg.splitlines())
+    return ei.value.errors
+
+
+def one_error(d: dict, *needles: str) -> str:
+    errs = errors_of(d)
+    assert len(errs) == 1, errs
+    for n in needles:
+        assert n in errs[0], errs[0]
+    return errs[0]
+
+
+# -- resolution -----------------------------------------------------------------------------------
+def test_defaults_resolved() -> None:
+    s = scene_from_dict(TINY)
+    c = s.config
+    assert c["kernel"] == {"model": "wendland_c2", "h": 40 ** (1 / 3) * DX}
+    assert c["eos"] == {"model": "tait", "rho0": 1000.0, "c": 10.0, "gamma": 7.0}
+    assert c["particles"]["mass"] == pytest.approx(1000.0 * DX**3)
+    assert c["output"]["dir"] == "runs/tiny"
+    assert c["viscosity"]["mu"] == 1.296e-3
+    assert c["wall"]["model"] == "none" and c["integrator"]["model"] == "verlet"
+    assert "solid" not in c
+    assert s.n_fluid == 257 and s.n_solid == 0
+    assert list(c) == ["run", "output", "domain", "particles", "fluid", "kernel", "eos",
+                       "viscosity", "force", "gravity", "wall", "integrator"]
+
+
+def test_resolved_toml_round_trips_to_itself() -> None:
+    s = load_default_scene()
+    text = s.resolved_toml()
+    again = loads_scene(text, "resolved.toml")
+    assert again.config == s.config
+    assert again.resolved_toml().splitlines()[1:] == text.splitlines()[1:]
+    assert scene_differences(text, again.resolved_toml()) == []
+
+
+def test_explicit_h_and_vtu_default() -> None:
+    d = tiny(kernel={"h": 3 * DX}, run={"t_end": 1e-3})
+    s = scene_from_dict(d)
+    assert s.h == 3 * DX
+    assert s.config["output"]["vtu_every"] == 1e-6  # given
+    d["output"] = {}
+    assert scene_from_dict(d).config["output"]["vtu_every"] == pytest.approx(1e-3 / 50)
+
+
+def test_with_overrides_revalidates() -> None:
+    s = scene_from_dict(TINY)
+    s2 = s.with_overrides({"run.t_end": 2e-5, "output.dir": "elsewhere"})
+    assert s2.t_end == 2e-5 and s2.steps == 3 and str(s2.out_dir) == "elsewhere"
+    with pytest.raises(SceneError, match=r"run\.t_end: must be in \(0, inf\) s"):
+        s.with_overrides({"run.t_end": -1.0})
+
+
+def test_scene_differences_ignores_run_and_output_dir() -> None:
+    a = scene_from_dict(TINY)
+    b = a.with_overrides({"run.steps": 10, "run.threads": 1, "output.dir": "x"})
+    assert scene_differences(a.resolved_toml(), b.resolved_toml()) == []
+    c = a.with_overrides({"eos.c": 12.0})
+    assert scene_differences(a.resolved_toml(), c.resolved_toml()) == ["eos.c: 10.0 -> 12.0"]
+
+
+# -- errors -----------------------------------------------------------------------------------
+def test_unknown_key_suggests() -> None:
+    one_error(tiny(eos={"cc": 3}), "eos.cc: unknown key", "did you mean 'c'?", "rho0, c, gamma")
+
+
+def test_unknown_section_suggests() -> None:
+    d = tiny()
+    d["kernal"] = {"h": 1e-3}
+    one_error(d, "kernal: unknown section", "did you mean 'kernel'?")
+
+
+def test_unknown_model_suggests() -> None:
+    one_error(tiny(force={"model": "shigorina2018"}), "force.model: unknown force",
+              "did you mean 'shigorina2019'?", "tartakovsky2016")
+    one_error(tiny(kernel={"model": "wendland"}), "kernel.model", "wendland_c2")
+
+
+def test_wrong_type_names_range() -> None:
+    one_error(tiny(particles={"dx": "a"}), "particles.dx: expected a number, got 'a'",
+              "(0, inf) m")
+
+
+def test_missing_value() -> None:
+    d = tiny()
+    del d["particles"]["dx"]
+    one_error(d, "particles.dx: missing value", "(0, inf)")
+    d = tiny()
+    del d["force"]["s_ff"]
+    one_error(d, "force.s_ff: missing value", "[0, inf)")
+    d = tiny()
+    del d["run"]["steps"]
+    one_error(d, "run.t_end: missing value", "steps")
+
+
+@pytest.mark.parametrize("dx", [0.0, -1e-4])
+def test_dx_not_positive(dx: float) -> None:
+    one_error(tiny(particles={"dx": dx}), "particles.dx: must be in (0, inf) m")
+
+
+def test_h_below_dx() -> None:
+    one_error(tiny(kernel={"h": 0.5 * DX}), "kernel.h: must be >= dx")
+    one_error(tiny(kernel={"n_neighbours": 0.5}), "kernel.n_neighbours", "[1, inf)")
+    one_error(tiny(kernel={"h": 3 * DX, "n_neighbours": 30}), "either h or n_neighbours")
+
+
+def test_component_range_from_class_params() -> None:
+    one_error(tiny(eos={"c": -1}), "eos.c: must be in (0, inf) m/s, got -1")
+    one_error(tiny(integrator={"safety": 3}), "integrator.safety: must be in (0, 2], got 3")
+    one_error(tiny(eos={"model": "linear", "gamma": 7}), "eos.gamma: unknown key")
+
+
+def test_shape_errors() -> None:
+    one_error(tiny(fluid=[{"shape": "sphere", "center": [0, 0, 0], "radius": -1e-3}]),
+              "fluid[0].radius: must be in (0, inf) m")
+    one_error(tiny(fluid=[{"shape": "spere"}]), "fluid[0].shape: unknown shape",
+              "did you mean 'sphere'?")
+    one_error(tiny(fluid=[{"shape": "box", "lo": [0, 0, 0], "hi": [1e-3, -1e-3, 1e-3]}]),
+              "fluid[0].hi: must be > lo", "axis y")
+    one_error(tiny(fluid=[{"shape": "box", "lo": [0, 0, 0], "hi": [1e-3, 1e-3]}]),
+              "fluid[0].hi: expected three numbers")
+    one_error(tiny(fluid=[{"shape": "box", "lo": [0, 0, 0], "hi": [0.2 * DX] * 3}]),
+              "fluid[0]: the box contains no lattice point")
+    one_error(tiny(fluid=[]), "at least one [[fluid]] block")
+    one_error(tiny(particles={"dx": 1e-8}), "fluid[0]: would hold about", "is dx right?")
+    d = tiny()
+    d["fluid"] = d["fluid"][0]
+    one_error(d, "fluid: expected an array of tables", "[[fluid]]")
+
+
+def test_overlapping_blocks() -> None:
+    blk = TINY["fluid"][0]
+    one_error(tiny(fluid=[blk, blk]), "fluid[0]: overlaps fluid[1]")
+
+
+def test_periodic_checks() -> None:
+    box = {"shape": "box", "lo": [0, 0, 0], "hi": [2e-3] * 3}
+    d = tiny(domain={"lo": [0, 0, 0], "hi": [2e-3, 2e-3, 1.2e-3],
+                     "periodic": [True, False, True]}, fluid=[box])
+    errs = errors_of(d)
+    assert any("domain: periodic axis z has length 0.0012 m; must be >= 2 (h + skin)" in e
+               for e in errs), errs
+    assert any("fluid[0]: lies outside the domain along periodic axis z" in e for e in errs)
+    assert len(errs) == 2
+    one_error(tiny(domain={"periodic": [True, False]}), "domain.periodic: expected three booleans")
+    one_error(tiny(domain={"hi": [2e-3, -3e-3, 2e-3]}), "domain.hi: must be > domain.lo")
+    # a valid periodic box: the lattice tiles it exactly
+    d = tiny(domain={"lo": [0, 0, 0], "hi": [2e-3] * 3, "periodic": [True] * 3}, fluid=[box])
+    assert scene_from_dict(d).n_fluid == 1000
+
+
+def test_force_none_with_params() -> None:
+    one_error(tiny(force={"model": "none"}), "force: parameters s_ff given")
+
+
+def test_collects_all_errors() -> None:
+    d = tiny(eos={"c": -1, "cc": 1}, particles={"dx": "a"}, integrator={"safety": 0})
+    d["junk"] = 1
+    errs = errors_of(d)
+    assert len(errs) == 5, errs
+
+
+def test_toml_syntax_error(tmp_path: Path) -> None:
+    p = tmp_path / "scene.toml"
+    p.write_text("[run]\nsteps = 3\n[particles]\ndx 1\n")
+    with pytest.raises(SceneError) as ei:
+        load_scene(p)
+    msg = str(ei.value)
+    assert msg.startswith(f"{p}: TOML syntax error") and "line 4" in msg
+
+
+def test_missing_file(tmp_path: Path) -> None:
+    with pytest.raises(SceneError, match="cannot read scene file"):
+        load_scene(tmp_path / "nope.toml")
+
+
+# -- shapes registry, TOML writer, build ------------------------------------------------------
+def test_register_shape() -> None:
+    spec = ShapeSpec(params=(Param("n", "", "points", kind="int", low=1),),
+                     builder=lambda v, dx: np.arange(3 * v["n"], dtype=float).reshape(-1, 3)
+                     * dx * 2, doc="a line")
+    register_shape("test_line", spec)
+    try:
+        s = scene_from_dict(tiny(fluid=[{"shape": "test_line", "n": 5}]))
+        assert s.n_fluid == 5
+        one_error(tiny(fluid=[{"shape": "test_line", "n": 0}]), "fluid[0].n: must be in [1, inf)")
+    finally:
+        del SHAPES["test_line"]
+
+
+def test_dumps_toml_round_trip() -> None:
+    d = {"a": 1, "b": 0.1 + 0.2, "c": 'q"\\\n\x7f', "d": [1.5e-300, -math.inf], "e": True,
+         "skip": None, "t": {"x": [True, False], "k y": 2},
+         "arr": [{"p": 1}, {"p": 2}]}
+    back = tomllib.loads(dumps_toml(d))
+    expected = {k: v for k, v in d.items() if k != "skip"}
+    assert back == expected
+
+
+def test_build_writes_resolved_and_reporters(tmp_path: Path) -> None:
+    s = scene_from_dict(tiny(solid=[{"shape": "box", "lo": [-1e-3, -1e-3, -1.6e-3],
+                                     "hi": [1e-3, 1e-3, -1.0e-3], "velocity": [1e-3, 0, 0]}]))
+    sim, reps = s.build(tmp_path / "o", threads=1, progress=False)
+    assert [type(r).__name__ for r in reps] == ["VTKReporter", "CheckpointReporter",
+                                                 "SummaryReporter"]
+    assert sim.reporters == reps and sim.n_threads == 1
+    text = (tmp_path / "o" / "scene_resolved.toml").read_text()
+    assert text == s.with_overrides({"output.dir": str(tmp_path / "o"),
+                                     "run.threads": 1}).resolved_toml()
+    assert reps[1].scene_toml == text
+    ps = sim.particles
+    assert ps.n_fluid == s.n_fluid and ps.n_solid == s.n_solid > 0
+    assert np.all(ps.v[ps.phase == 1] == [1e-3, 0, 0])
+    assert np.all(ps.m == s.config["particles"]["mass"])
+
+
+def test_schema_markdown_lists_components() -> None:
+    md = schema_markdown()
+    for name in ("wendland_c2", "tait", "shigorina2019", "verlet", "`s_ff` | N", "sphere"):
+        assert name in md
