@@ -100,7 +100,7 @@ class ParticleSet:
     def set_arrays(self, arrays: dict[str, np.ndarray], next_id: int) -> None:
         n = len(arrays["x"])
         for name, (shape, dtype) in FIELDS.items():
-            arr = np.ascontiguousarray(arrays[name], dtype=dtype)
+            arr = np.array(arrays[name], dtype=dtype, order="C", copy=True)
             if arr.shape != (n, *shape):
                 raise ValueError(f"particle array {name!r} has shape {arr.shape}")
             setattr(self, name, arr)

@@ -329,7 +329,7 @@ class Simulation:
             pre = f"{key}."
             obj.restore({k[len(pre):]: v for k, v in attrs.items() if k.startswith(pre)})
         self._restored = True
-        self._restored_x_build = np.ascontiguousarray(a["x_build"])
+        self._restored_x_build = np.array(a["x_build"], dtype=float, order="C", copy=True)
         if self._attached:
             self._rebuild_from(self._restored_x_build)
 

@@ -1,0 +1,240 @@
+"""The compiled engine against the NumPy reference loops, term by term.
+
+Scene: a perturbed fluid lattice (6 layers, random velocities) on a slightly rough solid
+slab of 5 layers (phase 1, v = 0), periodic in x and y, open in z; Tait EOS, Morris
+viscosity, pairwise force with s_ff and s_sf nonzero, gravity.  Equations: physics.md §1
+(Eq 5), §2 (Eq 6), §3 (Eq 7), §6 (Eq 12, 17-18), §7 (Eq 20), §8 (Eq 21).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import pysph_frac as pf
+import pysph_frac._reference as ref
+from pysph_frac import _core
+
+
+def _scene(slab, const, mode="eos", **kw):
+    kw.setdefault("mu", const.MU)
+    kw.setdefault("force", pf.PairwiseForce2019(s_ff=const.S_FF, s_sf=const.S_SF))
+    kw.setdefault("gravity", const.G)
+    sim = slab(nxy=10, n_fluid=6, n_solid=5, perturb=0.15, solid_perturb=0.15, v_sigma=0.1,
+               seed=21, wall=pf.NoWall(solid_pressure=mode), **kw)
+    sim.attach()
+    return sim
+
+
+def _box(sim):
+    d = sim.domain
+    return d.lo, d.hi, d.periodic
+
+
+def _ref_fields(sim):
+    """Reference rho (every particle), fluid Tait pressure and solid 'eos' pressure."""
+    ps = sim.particles
+    rho = ref.summation_density(ps.x, ps.m, sim.h, ref.wendland_c2_w, *_box(sim))
+    p = ref.tait_pressure(rho, sim.eos.rho0, sim.eos.c, sim.eos.gamma)
+    return rho, p
+
+
+@pytest.fixture(scope="module")
+def scene(slab, const):
+    return _scene(slab, const, "eos")
+
+
+def test_scene_has_active_and_inactive_solids(scene):
+    ps, nl = scene.particles, scene.nlist
+    n_solid = ps.n_solid
+    assert 0 < len(nl.solid.query) < n_solid
+    # the lowest layer (z < dx) is farther than h + skin from every fluid particle
+    z = ps.x[nl.solid.query, 2]
+    assert z.min() > 1.0 * scene.dx
+
+
+def test_fluid_density_equals_reference(scene):
+    rho_ref, _ = _ref_fields(scene)
+    f = scene.fluid_idx
+    np.testing.assert_allclose(scene.particles.rho[f], rho_ref[f], rtol=1e-12)
+    # sanity of the physics: a perturbed lattice of m = rho0 dx^3 is near 1002 kg/m^3
+    assert 950.0 < np.median(rho_ref[f]) < 1050.0
+
+
+def test_active_solid_density_and_pressure_equal_reference(scene):
+    rho_ref, p_ref = _ref_fields(scene)
+    s = scene.nlist.solid.query
+    np.testing.assert_allclose(scene.particles.rho[s], rho_ref[s], rtol=1e-12)
+    # solid_pressure = "eos": the plain Tait formula, negative where support is missing
+    B = scene.eos.B
+    np.testing.assert_allclose(scene.particles.p[s], p_ref[s], rtol=1e-10, atol=1e-10 * B)
+    assert np.any(p_ref[s] < 0.0) and np.any(p_ref[s] > 0.0)
+
+
+def test_fluid_pressure_equals_tait(scene):
+    rho_ref, p_ref = _ref_fields(scene)
+    f = scene.fluid_idx
+    np.testing.assert_allclose(scene.particles.p[f], p_ref[f], rtol=1e-10,
+                               atol=1e-10 * scene.eos.B)
+
+
+def test_solid_pressure_clamp_and_rho0(slab, const, scene):
+    rho_ref, p_ref = _ref_fields(scene)
+    clamp = _scene(slab, const, "clamp")
+    s = clamp.nlist.solid.query
+    # same particles in the same order (same input, deterministic sort)
+    assert np.array_equal(clamp.particles.id, scene.particles.id)
+    np.testing.assert_allclose(clamp.particles.rho[s], rho_ref[s], rtol=1e-12)
+    np.testing.assert_allclose(clamp.particles.p[s], np.maximum(p_ref[s], 0.0), rtol=1e-10,
+                               atol=1e-10 * clamp.eos.B)
+    assert np.all(clamp.particles.p[s] >= 0.0)
+    fixed = _scene(slab, const, "rho0")
+    s = fixed.nlist.solid.query
+    assert np.all(fixed.particles.rho[s] == const.RHO0) and np.all(fixed.particles.p[s] == 0.0)
+
+
+def _ref_acc(sim, rho, p, vest=None):
+    ps = sim.particles
+    force = sim.force
+    s = force.strength_matrix() if force is not None else None
+    shape = (lambda r, h: force.shape(r, h)) if force is not None else None
+    return ref.accelerations(ps.x, ps.vest if vest is None else vest, rho, p, ps.m, ps.phase,
+                             sim.mu, sim.h, ref.wendland_c2_dwdr, s, shape, sim.gravity,
+                             *_box(sim))
+
+
+def _p_for_mode(sim, rho, p_eos):
+    p = p_eos.copy()
+    solid = sim.particles.phase == pf.SOLID
+    mode = sim.wall.solid_pressure
+    if mode == "clamp":
+        p[solid] = np.maximum(p[solid], 0.0)
+    elif mode == "rho0":
+        rho = rho.copy()
+        rho[solid] = sim.eos.rho0
+        p[solid] = 0.0
+    return rho, p
+
+
+@pytest.mark.parametrize("mode", ["eos", "clamp", "rho0"])
+def test_accelerations_equal_reference(slab, const, mode):
+    sim = _scene(slab, const, mode)
+    rho, p = _p_for_mode(sim, *_ref_fields(sim))
+    a_ref = _ref_acc(sim, rho, p)
+    f = sim.fluid_idx
+    amax = np.max(np.abs(a_ref[f]))
+    assert np.max(np.abs(sim.particles.a[f] - a_ref[f])) < 1e-10 * amax
+    # every term is present and matters at this scale
+    ps = sim.particles
+    a_visc = ref.viscous_acceleration(ps.x, ps.vest, rho, ps.m, ps.phase, sim.mu, sim.h,
+                                      ref.wendland_c2_dwdr, *_box(sim))
+    a_pf = ref.pairwise_acceleration(ps.x, ps.m, ps.phase, sim.force.strength_matrix(), sim.h,
+                                     lambda r, h: sim.force.shape(r, h), *_box(sim))
+    assert np.max(np.abs(a_visc[f])) > 1e-4 * amax
+    assert np.max(np.abs(a_pf[f])) > 1e-2 * amax
+
+
+def test_accelerations_sf_term_is_used(slab, const):
+    """s_sf enters only fluid-solid pairs: changing it changes exactly the near-wall rows."""
+    base = _scene(slab, const, "eos")
+    other = _scene(slab, const, "eos", force=pf.PairwiseForce2019(s_ff=const.S_FF, s_sf=0.0))
+    f = base.fluid_idx
+    da = base.particles.a[f] - other.particles.a[f]
+    rho, p = _ref_fields(base)
+    ps = base.particles
+    s_only = np.array([[0.0, const.S_SF], [const.S_SF, 0.0]])
+    a_sf = ref.pairwise_acceleration(ps.x, ps.m, ps.phase, s_only, base.h,
+                                     lambda r, h: base.force.shape(r, h), *_box(base))
+    assert np.max(np.abs(da - a_sf[f])) < 1e-10 * np.max(np.abs(base.particles.a[f]))
+    far = ps.x[f, 2] > 5 * const.DX + 1.2 * base.h
+    assert np.all(da[far] == 0.0) and np.any(da[~far] != 0.0)
+
+
+def test_phase_densities_equal_reference(scene):
+    ps, fl = scene.particles, scene.nlist.fluid
+    nq = len(fl.query)
+    n_f, n_s, grad = np.zeros(nq), np.zeros(nq), np.zeros((nq, 3))
+    _core.phase_densities(ps.x, ps.m, ps.rho, ps.phase, fl.query, fl.offsets, fl.nbrs,
+                          scene.ckernel, scene.domain.cbox, n_f, n_s, grad, 1)
+    rho_ref, _ = _ref_fields(scene)
+    nf_ref, ns_ref = ref.phase_number_densities(ps.x, ps.phase, scene.h, ref.wendland_c2_w,
+                                                *_box(scene))
+    gc_ref = ref.colour_gradient(ps.x, ps.m, rho_ref, ps.phase, scene.h, ref.wendland_c2_dwdr,
+                                 *_box(scene))
+    q = fl.query
+    np.testing.assert_allclose(n_f, nf_ref[q], rtol=1e-12)
+    np.testing.assert_allclose(n_s, ns_ref[q], rtol=1e-12, atol=1e-12 * nf_ref.max())
+    gscale = np.max(np.abs(gc_ref[q]))
+    assert np.max(np.abs(grad - gc_ref[q])) < 1e-10 * gscale
+    # physics: n_f + n_s = rho/m (Eq 15/16); phi = n_f/n < 1 only next to the wall;
+    # the colour gradient at the wall points from the solid into the fluid (+z)
+    np.testing.assert_allclose((n_f + n_s) * ps.m[q], ps.rho[q], rtol=1e-12)
+    near = n_s > 0
+    assert np.any(near) and np.all(n_s[~near] == 0.0)
+    phi = n_f / (n_f + n_s)
+    first = ps.x[q, 2] < 6 * scene.dx  # first fluid layer above the slab
+    assert np.all(phi[first] < 0.9) and np.all(phi[first] > 0.5)
+
+
+def test_solid_colour_gradient_equals_reference(scene):
+    """grad_phase = 1: sum over solid j of (m_j/rho_j) grad_i W (the solid colour)."""
+    ps, fl = scene.particles, scene.nlist.fluid
+    nq = len(fl.query)
+    n_f, n_s, grad = np.zeros(nq), np.zeros(nq), np.zeros((nq, 3))
+    _core.phase_densities(ps.x, ps.m, ps.rho, ps.phase, fl.query, fl.offsets, fl.nbrs,
+                          scene.ckernel, scene.domain.cbox, n_f, n_s, grad, 1, 1)
+    rho_ref, _ = _ref_fields(scene)
+    flipped = (1 - ps.phase).astype(np.int8)  # the reference sums "fluid": make solids fluid
+    gs_ref = ref.colour_gradient(ps.x, ps.m, rho_ref, flipped, scene.h, ref.wendland_c2_dwdr,
+                                 *_box(scene))[fl.query]
+    assert np.max(np.abs(grad - gs_ref)) < 1e-10 * np.max(np.abs(gs_ref))
+    # next to the slab the solid colour increases downwards (into the solid): grad_z < 0
+    near = n_s > 0.05 * n_f
+    assert np.any(near) and np.all(grad[near, 2] < 0.0)
+
+
+def test_verlet_predict_correct_equal_reference(slab, const):
+    sim = _scene(slab, const, "clamp")
+    ps = sim.particles
+    dt = sim.dt
+    fluid = ps.phase == pf.FLUID
+    x0, v0, a0 = ps.x.copy(), ps.v.copy(), ps.a.copy()
+    x_ref, vh_ref, vest_ref = ref.modified_verlet_first_half(x0, v0, a0, dt, fluid)
+    sim.integrator.predict(sim, dt)
+    scale_x = np.max(np.abs(x0))
+    np.testing.assert_allclose(ps.x, x_ref, rtol=0, atol=1e-15 * scale_x)
+    np.testing.assert_allclose(ps.v, vh_ref, rtol=0, atol=1e-15 * np.abs(v0).max())
+    np.testing.assert_allclose(ps.vest[fluid], vest_ref[fluid], rtol=0,
+                               atol=1e-15 * np.abs(v0).max())
+    assert np.all(ps.x[~fluid] == x0[~fluid]) and np.all(ps.v[~fluid] == 0.0)
+    # forces at t + dt from the predicted state (the order may change at a rebuild)
+    vest_by_id = np.empty_like(vest_ref)
+    vest_by_id[ps.id] = vest_ref
+    sim.update_forces()
+    ps = sim.particles
+    vh = ps.v.copy()
+    a_new = ps.a.copy()
+    v_ref = ref.modified_verlet_second_half(vh, a_new, dt, ps.phase == pf.FLUID)
+    sim.integrator.correct(sim, dt)
+    np.testing.assert_allclose(ps.v, v_ref, rtol=0, atol=1e-15 * np.abs(v_ref).max())
+    # the acceleration used is the reference acceleration of the predicted state
+    rho, p = _p_for_mode(sim, *_ref_fields(sim))
+    a_ref = _ref_acc(sim, rho, p)
+    f = sim.fluid_idx
+    assert np.max(np.abs(a_new[f] - a_ref[f])) < 1e-10 * np.max(np.abs(a_ref[f]))
+    # and the viscous term used the extrapolated velocity vest = v(t) + dt a(t)
+    np.testing.assert_allclose(ps.vest[f], vest_by_id[ps.id[f]], rtol=0,
+                               atol=1e-15 * np.abs(v0).max())
+
+
+def test_timestep_limits_equal_reference(scene):
+    ps, f = scene.particles, scene.fluid_idx
+    lim = scene.integrator.limits(scene)
+    r = ref.timestep_limits(scene.h, scene.eos.c, scene.mu, scene.eos.rho0, ps.a[f], ps.v[f])
+    for k in ("acoustic", "viscous", "acceleration"):
+        assert lim[k] == pytest.approx(r[k], rel=1e-14), k
+    assert scene.dt == pytest.approx(r["dt"], rel=1e-14)
+    # physics.md §8 numbers for c = 2.5 m/s, h = 6.84e-4 m, mu = 1.296e-3 Pa s
+    assert lim["viscous"] == pytest.approx(5.0e-3, rel=0.02)
+    vmax = np.max(np.linalg.norm(ps.v[f], axis=1))
+    assert lim["acoustic"] == pytest.approx(0.25 * scene.h / (3 * (2.5 + vmax)), rel=1e-14)
