@@ -27,10 +27,11 @@ cdef struct Table:
 
 
 cdef inline double table_eval(const Table* t, double r) noexcept nogil:
+    """Linear interpolation; exactly 0 at and beyond the support (r >= rmax)."""
     cdef double s = r * t.inv_dr
     cdef int k = <int> s
     if k >= t.n - 1:
-        return t.y[t.n - 1]
+        return 0.0
     cdef double f = s - k
     return t.y[k] + f * (t.y[k + 1] - t.y[k])
 
@@ -44,33 +45,40 @@ cdef struct KernelC:
     Table fr           # (1/r) dW/dr     (K_TABLE only)
 
 
+# The analytic forms are written branch-free with t = max(1 - q, 0): they vanish
+# exactly for r >= h, so the pair loops need no unpredictable `r < h` branch.
+
+cdef inline double pos(double a) noexcept nogil:
+    return a if a > 0.0 else 0.0
+
+
 cdef inline double kernel_w(const KernelC* k, double r) noexcept nogil:
-    """W(r, h); caller guarantees 0 <= r < h."""
+    """W(r, h) for r >= 0; exactly 0 for r >= h."""
     cdef double q = r * k.inv_h
-    cdef double t
+    cdef double t, u
     if k.kind == K_WENDLAND_C2:
-        t = 1.0 - q
+        t = pos(1.0 - q)
         t = t * t
         return k.alpha * t * t * (1.0 + 4.0 * q)
     elif k.kind == K_CUBIC_SPLINE:
-        if q <= 0.5:
-            return k.alpha * (1.0 - 6.0 * q * q + 6.0 * q * q * q)
-        t = 1.0 - q
-        return k.alpha * 2.0 * t * t * t
+        # 1 - 6q^2 + 6q^3 (q <= 1/2), 2 (1-q)^3 (q < 1) == 2 t^3 - 8 u^3
+        t = pos(1.0 - q)
+        u = pos(0.5 - q)
+        return k.alpha * (2.0 * t * t * t - 8.0 * u * u * u)
     return table_eval(&k.w, r)
 
 
 cdef inline double kernel_fr(const KernelC* k, double r) noexcept nogil:
-    """(1/r) dW/dr, finite at r = 0; caller guarantees 0 <= r < h."""
+    """(1/r) dW/dr for r >= 0, finite at r = 0; exactly 0 for r >= h."""
     cdef double q = r * k.inv_h
     cdef double t
     if k.kind == K_WENDLAND_C2:
-        t = 1.0 - q
+        t = pos(1.0 - q)
         return -20.0 * k.alpha * t * t * t * k.inv_h * k.inv_h
     elif k.kind == K_CUBIC_SPLINE:
         if q <= 0.5:
             return k.alpha * (-12.0 + 18.0 * q) * k.inv_h * k.inv_h
-        t = 1.0 - q
+        t = pos(1.0 - q)
         return -6.0 * k.alpha * t * t / q * k.inv_h * k.inv_h
     return table_eval(&k.fr, r)
 
@@ -84,14 +92,9 @@ cdef struct ForceC:
 
 
 cdef inline double spline_shape(double q) noexcept nogil:
-    """Unnormalised cubic-spline shape f(q) of physics.md section 5."""
-    cdef double t
-    if q <= 0.5:
-        return 1.0 - 6.0 * q * q + 6.0 * q * q * q
-    if q < 1.0:
-        t = 1.0 - q
-        return 2.0 * t * t * t
-    return 0.0
+    """Unnormalised cubic-spline shape f(q) of physics.md section 5, branch-free."""
+    cdef double t = pos(1.0 - q), u = pos(0.5 - q)
+    return 2.0 * t * t * t - 8.0 * u * u * u
 
 
 cdef inline double force_shape(const ForceC* f, double r) noexcept nogil:
@@ -100,7 +103,7 @@ cdef inline double force_shape(const ForceC* f, double r) noexcept nogil:
     if f.kind == F_TSK2019:
         return 8.0 * spline_shape(2.0 * q) - spline_shape(q)
     elif f.kind == F_COSINE:
-        return cos(1.5 * M_PI * q)
+        return cos(1.5 * M_PI * q) if q < 1.0 else 0.0
     elif f.kind == F_TABLE:
         return table_eval(&f.shape, r)
     return 0.0

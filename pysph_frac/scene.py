@@ -222,6 +222,36 @@ _GRAVITY = (Param("g", "m/s^2", "gravitational acceleration", default=(0.0, 0.0,
 _N_NEIGHBOURS = Param("n_neighbours", "1", "h = n^(1/3) dx", default=40.0, low=0.0,
                       low_open=True)
 
+_FRACTURE = (
+    Param("width", "m", "fracture width d (x, periodic)", low=0.0, low_open=True),
+    Param("length", "m", "fracture length L (along the flow, -z)", low=0.0, low_open=True),
+    Param("aperture", "m", "aperture b (y), a multiple of dx", low=0.0, low_open=True),
+    Param("inclination", "deg", "angle phi of the fracture from the vertical", default=0.0,
+          low=0.0, high=90.0, high_open=True),
+    Param("g", "m/s^2", "magnitude of gravity", default=9.81, low=0.0),
+    Param("roughness", "", "wall type", default="smooth", kind="str",
+          choices=("smooth", "self_affine")),
+    Param("hurst", "1", "Hurst exponent zeta of the rough surface", default=0.75, low=0.0,
+          low_open=True, high=1.0, high_open=True),
+    Param("rough_D", "m", "initial maximum random displacement D", default=0.0, low=0.0),
+    Param("seed", "", "random seed of the rough surface", default=1, kind="int", low=0),
+    Param("generator", "", "rough-surface generator", default="spectral", kind="str",
+          choices=("spectral", "diamond_square")),
+    Param("layers", "", "solid layers per wall (0: minimum for full kernel support)",
+          default=0, kind="int", low=0),
+    Param("buffer", "m", "wall length above the top holding the inlet (0: 2 h)", default=0.0,
+          low=0.0),
+)
+_INJECTION = (
+    Param("Q", "m^3/s", "volumetric injection flux", low=0.0, low_open=True),
+)
+_ANALYSIS = (
+    Param("front_every", "s", "front sampling interval (Eq 24)", default=1e-3, low=0.0,
+          low_open=True),
+    Param("n_sections", "", "longitudinal sections across the width", default=20, kind="int",
+          low=1),
+)
+
 #: component sections: registry kind, default model
 _COMPONENTS: dict[str, tuple[str, str]] = {
     "kernel": ("kernel", "wendland_c2"),
@@ -235,7 +265,8 @@ _PLAIN: dict[str, tuple[Param, ...]] = {
     "viscosity": _VISCOSITY, "gravity": _GRAVITY,
 }
 SECTIONS = ("run", "output", "domain", "particles", "fluid", "solid", "kernel", "eos",
-            "viscosity", "force", "gravity", "wall", "integrator")
+            "viscosity", "force", "gravity", "wall", "integrator", "fracture", "injection",
+            "analysis")
 
 
 def _unit(p: Param) -> str:
@@ -304,6 +335,7 @@ class Scene:
     config: dict[str, Any]
     classes: dict[str, type | None]
     blocks: list[_Block] = field(repr=False)
+    fracture: dict[str, Any] | None = field(default=None, repr=False)
 
     # -- resolved quantities ------------------------------------------------------------------
     @property
@@ -385,21 +417,32 @@ class Scene:
     def make_simulation(self, threads: int | None = None) -> Simulation:
         """The Simulation alone (no reporters, nothing written)."""
         c = self.config
-        dom = c["domain"]
+        fr = self.fracture
+        if fr is not None:
+            domain, gravity = fr["domain"], fr["gravity"]
+        else:
+            dom = c["domain"]
+            domain = Domain(dom["lo"], dom["hi"], dom["periodic"])
+            gravity = c["gravity"]["g"]
         n_threads = c["run"]["threads"] if threads is None else threads
-        return Simulation(
+        sim = Simulation(
             self.particles(),
-            Domain(dom["lo"], dom["hi"], dom["periodic"]),
+            domain,
             self.component("kernel"),
             self.component("eos"),
             mu=c["viscosity"]["mu"],
             force=self.component("force"),
-            gravity=c["gravity"]["g"],
+            gravity=gravity,
             wall=self.component("wall"),
             integrator=self.component("integrator"),
             n_threads=n_threads,
             dx=self.dx,
         )
+        if fr is not None and "inlet" in fr:
+            # fresh copies: a Scene may build several simulations
+            inlet, outlet = copy.deepcopy(fr["inlet"]), copy.deepcopy(fr["outlet"])
+            sim.sources.extend([inlet, outlet])
+        return sim
 
     def build(self, out_dir: str | Path | None = None, threads: int | None = None, *,
               progress: bool = True) -> tuple[Simulation, list[Any]]:
@@ -429,6 +472,13 @@ class Scene:
         reps.append(ck)
         reps.append(SummaryReporter(out, extra={"scene_name": self.name,
                                                 "scene_source": self.source}))
+        if self.fracture is not None and "analysis" in self.config:
+            from .analysis.front import FrontTracker
+
+            an, spec = self.config["analysis"], self.fracture["spec"]
+            reps.append(FrontTracker(out, every_time=an["front_every"],
+                                     n_sections=an["n_sections"], width_axis=0, flow_axis=2,
+                                     x0=0.0, width=spec.width, z_inlet=0.0, flow_sign=-1))
         if progress:
             reps.append(ProgressReporter(log_every_s=self.config["run"]["log_every"]))
         for r in reps:
@@ -559,10 +609,25 @@ def _resolve(raw: dict[str, Any], source: str, text: str) -> Scene:
             errors.append(f"{key}: unknown section{suggest(key, SECTIONS)}; allowed sections: "
                           + ", ".join(SECTIONS))
     cfg: dict[str, Any] = {}
+    has_frac = "fracture" in raw
     for name, params in _PLAIN.items():
+        if has_frac and name in ("domain", "gravity"):
+            if name in raw:
+                errors.append(f"{name}: derived from [fracture]; remove [{name}] (set "
+                              "fracture.g and fracture.inclination instead)" if name == "gravity"
+                              else f"{name}: derived from [fracture]; remove [{name}]")
+            continue
         cfg[name] = _validate(params, _table(raw, name, errors), name, errors)
+    for name, params in (("fracture", _FRACTURE), ("injection", _INJECTION),
+                         ("analysis", _ANALYSIS)):
+        if name in raw:
+            cfg[name] = _validate(params, _table(raw, name, errors), name, errors)
+    if ("injection" in raw or "analysis" in raw) and not has_frac:
+        errors.append("injection: needs a [fracture] section (inlet and front analysis are "
+                      "defined on fracture scenes)")
 
-    run, out, dom, part = cfg["run"], cfg["output"], cfg["domain"], cfg["particles"]
+    run, out, part = cfg["run"], cfg["output"], cfg["particles"]
+    dom = cfg.get("domain", {})
     given = raw.get("run", {}) if isinstance(raw.get("run"), dict) else {}
     if "t_end" not in given and "steps" not in given:
         errors.append("run.t_end: missing value; give [run] t_end (s, in (0, inf)) and/or "
@@ -573,7 +638,7 @@ def _resolve(raw: dict[str, Any], source: str, text: str) -> Scene:
         out["dir"] = f"runs/{run.get('name', 'run')}"
     if out.get("vtu_every", 0.0) is None:
         out["vtu_every"] = run["t_end"] / 50.0 if run.get("t_end") is not None else 0.0
-    dom_ok = all(k in dom for k in ("lo", "hi", "periodic"))
+    dom_ok = not has_frac and all(k in dom for k in ("lo", "hi", "periodic"))
     if dom_ok:
         bad = [a for a in range(3) if not dom["hi"][a] > dom["lo"][a]]
         for a in bad:
@@ -609,8 +674,9 @@ def _resolve(raw: dict[str, Any], source: str, text: str) -> Scene:
         if not isinstance(lst, list) or not all(isinstance(b, dict) for b in lst):
             errors.append(f"{kind}: expected an array of tables [[{kind}]], got {lst!r}")
             continue
-        if kind == "fluid" and not lst:
-            errors.append("fluid: missing; at least one [[fluid]] block is required")
+        if kind == "fluid" and not lst and "injection" not in raw:
+            errors.append("fluid: missing; at least one [[fluid]] block (or an [injection]) "
+                          "is required")
         for i, tbl in enumerate(lst):
             blk = _block(kind, i, tbl, dx, errors)
             if blk is not None:
@@ -619,6 +685,13 @@ def _resolve(raw: dict[str, Any], source: str, text: str) -> Scene:
     if not cfg["solid"]:
         del cfg["solid"]
 
+    frac = None
+    if has_frac and dx is not None and h is not None and not errors:
+        frac = _fracture(cfg, dx, h, errors)
+        if frac is not None:
+            blocks.extend(frac.pop("blocks"))
+            cfg["domain"] = frac["domain"].to_dict()
+            cfg["gravity"] = {"g": tuple(frac["gravity"].tolist())}
     if dom_ok and h is not None:
         _check_domain(dom, h, blocks, errors)
     if dx is not None and len(blocks) > 1:
@@ -627,7 +700,45 @@ def _resolve(raw: dict[str, Any], source: str, text: str) -> Scene:
     if errors:
         raise SceneError(source, errors)
     ordered = {k: cfg[k] for k in SECTIONS if k in cfg}
-    return Scene(source, raw, text, ordered, classes, blocks)
+    if has_frac:  # derived: not part of the resolved (loadable) configuration
+        ordered.pop("domain", None)
+        ordered.pop("gravity", None)
+    sc = Scene(source, raw, text, ordered, classes, blocks)
+    sc.fracture = frac
+    return sc
+
+
+def _fracture(cfg: dict[str, Any], dx: float, h: float, errors: list[str]
+              ) -> dict[str, Any] | None:
+    """Walls, inlet piston, domain and gravity of a [fracture] scene."""
+    from .fracture import FractureSpec, build_fracture, hydraulics, make_inlet_outlet
+
+    spec = FractureSpec(**cfg["fracture"])
+    if spec.roughness == "self_affine" and spec.rough_D == 0.0:
+        errors.append("fracture.rough_D: must be > 0 m for roughness = 'self_affine'")
+        return None
+    try:
+        solid, wall_id, field, dom, z_top = build_fracture(spec, dx, h)
+    except (ValueError, ParameterError) as exc:
+        errors.append(str(exc) if str(exc).startswith("fracture") else f"fracture: {exc}")
+        return None
+    out: dict[str, Any] = {"spec": spec, "field": field, "domain": dom,
+                           "gravity": spec.gravity(), "z_top": z_top, "wall_id": wall_id}
+    blocks = [_Block("solid", 0, {"shape": "fracture_walls", "velocity": (0.0, 0.0, 0.0)},
+                     solid)]
+    if "injection" in cfg:
+        rho0 = cfg["eos"].get("rho0", 1000.0)
+        mass = cfg["particles"].get("mass") or rho0 * dx**3
+        inlet, outlet = make_inlet_outlet(spec, field, cfg["injection"]["Q"], dx, mass, z_top,
+                                          rho0)
+        out["inlet"], out["outlet"] = inlet, outlet
+        blocks.append(_Block("fluid", 0, {"shape": "inlet_piston",
+                                          "velocity": tuple(inlet.velocity.tolist())},
+                             inlet.initial_particles()))
+    out["hydraulics"] = hydraulics(spec, cfg["eos"].get("rho0", 1000.0),
+                                   cfg["viscosity"]["mu"])
+    out["blocks"] = blocks
+    return out
 
 
 def _block(kind: str, i: int, tbl: Mapping[str, Any], dx: float | None,

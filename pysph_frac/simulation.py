@@ -203,6 +203,11 @@ class Simulation:
         """Everything between the predictor and the corrector."""
         self.update_density()
         self.wall.apply(self)
+        sl = self.nlist.solid
+        if len(sl.query) and self.mu > 0 and self.wall.no_slip == "extrapolated":
+            ps = self.particles
+            _core.wall_velocity(ps.x, ps.vest, ps.v, sl.query, sl.offsets, sl.nbrs,
+                                self.ckernel, self.domain.cbox, self.n_threads)
         self.update_accelerations()
 
     def advance(self) -> None:
@@ -295,7 +300,10 @@ class Simulation:
     def get_state(self) -> dict[str, Any]:
         """Complete state for an exact restart (a snapshot: arrays are copies)."""
         arrays = {k: v.copy() for k, v in self.particles.arrays().items()}
-        arrays["x_build"] = self.nlist.x_build.copy()
+        # positions the neighbour list was built from; (0, 3) when the list is invalid
+        # (particles were just added or removed): the next step rebuilds it anyway
+        xb = self.nlist.x_build
+        arrays["x_build"] = xb.copy() if xb is not None else np.zeros((0, 3))
         attrs: dict[str, Any] = {
             "time": self.time, "step": self.step, "dt": self.dt,
             "next_id": self.particles.next_id, "wall_time": self.wall_time,
@@ -335,6 +343,9 @@ class Simulation:
 
     def _rebuild_from(self, x_build: np.ndarray) -> None:
         self._index()
+        if len(x_build) != len(self.particles):
+            self.nlist.invalidate()
+            return
         self.nlist.build(self.particles, self.domain, self.ckernel, self.n_threads,
                          x_build=x_build)
         self._index()

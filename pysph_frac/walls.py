@@ -23,6 +23,12 @@ _SOLID_P = Param(
 )
 
 
+_NO_SLIP = Param(
+    "no_slip", "", "wall velocity seen by the viscous term: 'zero' (the wall velocity itself,"
+    " as in the paper) or 'extrapolated' (2 v_wall - Shepard average of the fluid, Adami et al."
+    " 2012)", default="extrapolated", kind="str", choices=("zero", "extrapolated"))
+
+
 class WallBoundary(Component):
     """Base class.  ``solid_pressure`` chooses how solid particles get a pressure.
 
@@ -30,10 +36,17 @@ class WallBoundary(Component):
     summation density and EOS pressure are too low (physics.md §2 caveat).  The
     default 'clamp' uses max(P_EOS, 0), which removes the spurious suction on fluid
     next to the wall while keeping the compression response of the EOS.
+
+    ``no_slip`` chooses the velocity of solid particles in the viscous term.  With
+    'zero' (the paper's approach: solids carry the wall velocity) the no-slip plane
+    lies 0.64 Δx *inside* the wall, behind the interface (measured in
+    docs/walls_validation.md: Poiseuille flux +25 % at b = 16 Δx).  'extrapolated'
+    (default) gives each wall particle 2 v_wall minus the Shepard-averaged fluid
+    velocity around it, which moves the no-slip plane to the interface.
     """
 
     registry_kind = "wall"
-    params = (_SOLID_P,)
+    params = (_SOLID_P, _NO_SLIP)
     #: does the wall need the solid particles' density (and so active-solid rows)?
     needs_solid_density = True
 
@@ -51,7 +64,7 @@ class WallBoundary(Component):
 class NoWall(WallBoundary):
     """No wall treatment; solid particles (if any) still enter density and forces."""
 
-    params = (_SOLID_P,)
+    params = (_SOLID_P, _NO_SLIP)
 
 
 @register("wall", "particles")
@@ -93,6 +106,7 @@ class ProximityRatioWall(WallBoundary):
 
     params = (
         _SOLID_P,
+        _NO_SLIP,
         Param("w", "1", "bounce-back return factor", default=1.0, low=0.0, high=2.0),
         Param("threshold", "1", "proximity ratio below which a particle bounces", default=0.5,
               low=0.0, low_open=True, high=1.0),

@@ -1,0 +1,609 @@
+r"""Front tracking and the fracture-flow relations of Shigorina et al. (2019), §11 of physics.md.
+
+The fracture has its width ``d`` along ``width_axis`` (periodic, x), its length ``L`` along
+``flow_axis`` (z, gravity along ``flow_sign``) and its aperture ``b`` across the third axis.
+The width is split into ``n = 20`` longitudinal strips ("sections") of ``d/n = 0.5`` cm.
+In strip *i* the front position :math:`z_i(t)` is the penetration depth (distance travelled
+from the inlet along the flow) of the deepest fluid particle in the strip.
+
+Relations (SI units)
+--------------------
+======  ======================================================================================
+Eq 24   :math:`v_{sec}^i = [z_i(t+\Delta t) - z_i(t)]/\Delta t`  (per strip, averaged over the run)
+Eq 25   :math:`\bar v = \frac1n\sum_i v_{sec}^i`,
+        :math:`\sigma_v = [\frac1n\sum_i (v_{sec}^i-\bar v)^2]^{1/2}` (absolute, m/s)
+Eq 22   unstable if :math:`q < K_s\cos\varphi`
+Eq 23   :math:`K_s = k\rho g/\mu`, :math:`k = b^2/12`
+Eq 26   :math:`q = Q/(b d)`
+Eq 27   :math:`v^* = \bar v / b`;  power law :math:`v^* = C q^p`
+======  ======================================================================================
+
+:class:`FrontTracker` records :math:`z_i(t)` during a run into ``front.csv``; the remaining
+functions work on plain arrays (``front.csv`` read back with :func:`load_front_csv`), so the
+analysis needs no simulation.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from ..io.atomic import atomic_write, write_json_atomic
+from ..reporters import Reporter
+
+__all__ = [
+    "FRONT_CSV",
+    "FRONT_META",
+    "VELOCITY_METHODS",
+    "FrontStatistics",
+    "FrontTracker",
+    "PowerLawFit",
+    "critical_flux",
+    "front_depths",
+    "front_statistics",
+    "is_stable",
+    "load_front_csv",
+    "normalised_velocity",
+    "power_law_fit",
+    "saturated_conductivity",
+    "scaled_velocity",
+    "section_velocities",
+    "specific_discharge",
+]
+
+FRONT_CSV = "front.csv"
+FRONT_META = "front.json"
+#: ``method`` values of :func:`section_velocities`
+VELOCITY_METHODS = ("arrival", "increments", "lsq")
+_FLUID = 0
+
+
+# -- front positions ----------------------------------------------------------------------------
+def front_depths(x: np.ndarray, *, n_sections: int = 20, width_axis: int = 0,
+                 flow_axis: int = 2, x0: float = 0.0, width: float, z_inlet: float,
+                 flow_sign: int = -1, min_depth: float = 0.0, max_depth: float | None = None,
+                 periodic: bool = True) -> np.ndarray:
+    r"""Front position per strip: the depth of the deepest fluid particle [m].
+
+    .. math:: z_i = \max_{p \in \text{strip } i} \; s\,(x_{p,f} - z_{in}),
+
+    with :math:`s` = `flow_sign` and :math:`f` = `flow_axis`, so that the depth is the
+    distance travelled from the inlet along the flow (for ``flow_sign = -1``,
+    :math:`z_{in} - z_p`).
+
+    Parameters
+    ----------
+    x : (N, 3) ndarray
+        Positions of the fluid particles [m] (select them before calling).
+    n_sections : int, default 20
+        Number of strips of equal width ``width / n_sections``.
+    width_axis, flow_axis : int
+        Axis across the fracture width (strips) and along the flow.
+    x0, width : float
+        The width spans ``[x0, x0 + width)`` [m].
+    z_inlet : float
+        Coordinate of the inlet along `flow_axis` [m].
+    flow_sign : {-1, +1}
+        Direction of the flow along `flow_axis` (-1: towards decreasing coordinate).
+    min_depth : float, default 0
+        Particles shallower than this are ignored [m], e.g. the inlet piston zone.
+    max_depth : float, optional
+        Particles deeper than this are ignored [m] (e.g. beyond the outlet).
+    periodic : bool, default True
+        Wrap positions along `width_axis` into ``[x0, x0 + width)``; when False, particles
+        outside the width are ignored.
+
+    Returns
+    -------
+    (n_sections,) ndarray
+        Depth [m] per strip; NaN where the strip holds no (selected) fluid particle.
+    """
+    if flow_sign not in (-1, 1):
+        raise ValueError(f"flow_sign must be -1 or +1, got {flow_sign!r}")
+    if not width > 0:
+        raise ValueError(f"width must be > 0 m, got {width!r}")
+    if n_sections < 1:
+        raise ValueError(f"n_sections must be >= 1, got {n_sections!r}")
+    x = np.asarray(x, dtype=float).reshape(-1, 3)
+    out = np.full(n_sections, -np.inf)
+    if len(x):
+        u = x[:, width_axis] - x0
+        if periodic:
+            u = np.mod(u, width)
+        depth = flow_sign * (x[:, flow_axis] - z_inlet)
+        keep = (u >= 0.0) & (u < width) & (depth >= min_depth)
+        if max_depth is not None:
+            keep &= depth <= max_depth
+        strip = np.minimum((u[keep] / width * n_sections).astype(np.int64), n_sections - 1)
+        np.maximum.at(out, strip, depth[keep])
+    out[np.isneginf(out)] = np.nan
+    return out
+
+
+class FrontTracker(Reporter):
+    """Reporter writing the front position of every strip to ``front.csv``.
+
+    Columns ``time_s, depth_0, ..., depth_{n-1}`` (metres, NaN: no fluid in the strip);
+    see :func:`front_depths` for the definition. Sampling follows the :class:`Reporter`
+    schedule (`every_time` s of simulated time, or `every_steps`); the first row is the
+    state at the start of a fresh run. The whole file is rewritten atomically at each report,
+    so a killed run leaves a complete file. ``front.json`` beside it records the geometry.
+
+    Restart: :meth:`state` stores the number of rows written; after :meth:`restore` the next
+    :meth:`start` keeps only those rows of the existing file (rows written after the
+    checkpoint are dropped), so the resumed file is the one an uninterrupted run writes.
+    A fresh tracker (nothing restored) starts a new file.
+
+    Parameters
+    ----------
+    out_dir : path
+        Folder of ``front.csv``.
+    every_time : float, optional
+        Sampling interval [s of simulated time].
+    n_sections, width_axis, flow_axis, x0, width, z_inlet, flow_sign, min_depth, max_depth,
+    periodic
+        As in :func:`front_depths`.
+    every_steps : int, optional
+        Sampling interval in steps (instead of, or as well as, `every_time`).
+    select : callable, optional
+        ``select(sim) -> bool mask`` over all particles, ANDed with ``phase == 0`` (fluid),
+        to exclude further particles (e.g. those held by the inlet).
+    filename : str, default "front.csv"
+    """
+
+    state_key = "FrontTracker"
+
+    def __init__(self, out_dir: str | os.PathLike[str], every_time: float | None = None,
+                 n_sections: int = 20, width_axis: int = 0, flow_axis: int = 2, *,
+                 x0: float = 0.0, width: float, z_inlet: float, flow_sign: int = -1,
+                 min_depth: float = 0.0, max_depth: float | None = None,
+                 periodic: bool = True, every_steps: int | None = None,
+                 select: Callable[[Any], np.ndarray] | None = None,
+                 filename: str = FRONT_CSV) -> None:
+        if every_time is None and every_steps is None:
+            raise ValueError("FrontTracker: give every_time (s) and/or every_steps")
+        super().__init__(every_time, every_steps)
+        if flow_sign not in (-1, 1):
+            raise ValueError(f"flow_sign must be -1 or +1, got {flow_sign!r}")
+        if not width > 0:
+            raise ValueError(f"width must be > 0 m, got {width!r}")
+        if n_sections < 1:
+            raise ValueError(f"n_sections must be >= 1, got {n_sections!r}")
+        if len({width_axis, flow_axis}) != 2 or not {width_axis, flow_axis} <= {0, 1, 2}:
+            raise ValueError("width_axis and flow_axis must be two different axes in 0..2")
+        self.out_dir = Path(out_dir)
+        self.path = self.out_dir / filename
+        self.n_sections = int(n_sections)
+        self.width_axis, self.flow_axis = int(width_axis), int(flow_axis)
+        self.x0, self.width, self.z_inlet = float(x0), float(width), float(z_inlet)
+        self.flow_sign = int(flow_sign)
+        self.min_depth = float(min_depth)
+        self.max_depth = None if max_depth is None else float(max_depth)
+        self.periodic = bool(periodic)
+        self.select = select
+        self.rows: list[list[float]] = []
+        self._restored_rows: int | None = None
+
+    @property
+    def columns(self) -> list[str]:
+        """CSV header: ``time_s, depth_0, ..., depth_{n-1}``."""
+        return ["time_s"] + [f"depth_{i}" for i in range(self.n_sections)]
+
+    def depths(self, sim: Any) -> np.ndarray:
+        """Front depth per strip [m] of the current state of `sim`."""
+        ps = sim.particles
+        mask = np.asarray(ps.phase) == _FLUID
+        if self.select is not None:
+            mask &= np.asarray(self.select(sim), dtype=bool)
+        return front_depths(np.asarray(ps.x)[mask], n_sections=self.n_sections,
+                            width_axis=self.width_axis, flow_axis=self.flow_axis, x0=self.x0,
+                            width=self.width, z_inlet=self.z_inlet, flow_sign=self.flow_sign,
+                            min_depth=self.min_depth, max_depth=self.max_depth,
+                            periodic=self.periodic)
+
+    def start(self, sim: Any, t_end: float | None, stop_step: int | None) -> None:
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        if self._restored_rows is not None:
+            keep = self._restored_rows
+            rows: list[list[float]] = []
+            if self.path.exists():
+                t, d = load_front_csv(self.path)
+                if d.shape[1] == self.n_sections:
+                    rows = [[float(ti), *map(float, di)] for ti, di in zip(t, d, strict=True)]
+            # rows after the checkpoint's time are dropped as well (belt and braces)
+            tol = 1e-12 * max(abs(sim.time), 1e-300)
+            self.rows = [r for r in rows[:keep] if r[0] <= sim.time + tol]
+            self._restored_rows = None
+            self._write()
+        elif self.index == 0:
+            self.rows = []
+        write_json_atomic(self.out_dir / FRONT_META, self.meta())
+        super().start(sim, t_end, stop_step)
+
+    def meta(self) -> dict[str, Any]:
+        """The geometry of the strips (written to ``front.json``)."""
+        return {"n_sections": self.n_sections, "width_axis": self.width_axis,
+                "flow_axis": self.flow_axis, "x0_m": self.x0, "width_m": self.width,
+                "z_inlet_m": self.z_inlet, "flow_sign": self.flow_sign,
+                "min_depth_m": self.min_depth, "max_depth_m": self.max_depth,
+                "periodic": self.periodic, "every_time_s": self.every_time,
+                "every_steps": self.every_steps, "columns": self.columns}
+
+    def report(self, sim: Any) -> None:
+        self.rows.append([float(sim.time), *map(float, self.depths(sim))])
+        self._write()
+
+    def _write(self) -> None:
+        with atomic_write(self.path, "w") as f:
+            w = csv.writer(f, lineterminator="\n")
+            w.writerow(self.columns)
+            for r in self.rows:
+                w.writerow([repr(v) for v in r])
+
+    def state(self) -> dict[str, Any]:
+        st = super().state()
+        st["rows"] = len(self.rows)
+        return st
+
+    def restore(self, st: dict[str, Any]) -> None:
+        super().restore(st)
+        self._restored_rows = int(st.get("rows", self.index))
+
+
+def load_front_csv(path: str | os.PathLike[str]) -> tuple[np.ndarray, np.ndarray]:
+    """Read a ``front.csv`` written by :class:`FrontTracker`.
+
+    Parameters
+    ----------
+    path : path
+        The CSV file (header ``time_s, depth_0, ...``).
+
+    Returns
+    -------
+    times : (T,) ndarray
+        Sample times [s].
+    depths : (T, n) ndarray
+        Front depth per strip [m] (NaN: no fluid in the strip).
+    """
+    with open(path, encoding="utf-8", newline="") as f:
+        reader = csv.reader(f)
+        header = next(reader, None)
+        if header is None or not header or header[0] != "time_s":
+            raise ValueError(f"{path}: not a front.csv file (header must start with time_s)")
+        data = [[float(v) for v in row] for row in reader if row]
+    n = len(header) - 1
+    arr = np.asarray(data, dtype=float).reshape(-1, n + 1)
+    return arr[:, 0].copy(), arr[:, 1:].copy()
+
+
+# -- velocities -----------------------------------------------------------------------------
+def _first_passage(t: np.ndarray, r: np.ndarray, level: float) -> float:
+    """First time the non-decreasing series r(t) reaches `level` (linear interpolation)."""
+    k = int(np.argmax(r >= level))
+    if not r[k] >= level:
+        return math.nan
+    if k == 0 or not np.isfinite(r[k - 1]):
+        return float(t[k])
+    return float(t[k - 1] + (level - r[k - 1]) * (t[k] - t[k - 1]) / (r[k] - r[k - 1]))
+
+
+def section_velocities(times: Sequence[float] | np.ndarray, depths: np.ndarray,
+                       t_start: float | None = None, t_end: float | None = None,
+                       method: str = "arrival", *, start_depth: float = 0.0,
+                       end_depth: float | None = None, dry_as_zero: bool = True) -> np.ndarray:
+    r"""Front velocity of every strip, :math:`v_{sec}^i` of Eq 24 [m/s].
+
+    The paper defines, per strip, :math:`v_{sec}^i = [z_i(t+\Delta t) - z_i(t)]/\Delta t`
+    between successive samples and averages it "over the run". Three estimators:
+
+    ``"arrival"`` (default)
+        The front-arrival velocity over the measurement window,
+
+        .. math:: v_{sec}^i = \frac{z_1 - z_0}{t_1 - t_0},
+
+        where :math:`z^+_i(t) = \max_{t'\le t} z_i(t')` is the furthest the front has got,
+        :math:`(t_0, z_0)` is when :math:`z^+_i` first reaches `start_depth` (or the window
+        start, if it is already deeper then) and :math:`(t_1, z_1)` when it first reaches
+        `end_depth` (the outlet; else the last sample of the window). First-passage times are
+        interpolated linearly between samples. This is Eq 24 averaged over the window with
+        time weights (the increments telescope), evaluated on the running maximum.
+    ``"increments"``
+        Eq 24 literally: the unweighted mean over successive sample pairs of
+        :math:`\Delta z_i/\Delta t`, using pairs inside the window with both depths finite,
+        from the first sample with :math:`z_i \ge` `start_depth` up to the first sample with
+        :math:`z_i \ge` `end_depth`.
+    ``"lsq"``
+        The least-squares slope of :math:`z_i(t)` over the same samples as ``"increments"``
+        (at least two).
+
+    Why ``"arrival"`` is the default: it is what "averaged over the run" amounts to without
+    its artefacts. Once the front reaches the outlet :math:`z_i` can only stall or drop
+    (particles are deleted there), which would bias any average that runs to the end of the
+    simulation towards zero; the window stops at `end_depth`. A detached droplet that drifts
+    into the next strip or leaves the domain makes the raw :math:`z_i(t)` jump back, which
+    adds large negative increments to ``"increments"``; the running maximum ignores it. Its
+    result does not depend on the sampling interval (``"increments"`` weights short and long
+    intervals alike) and it needs only the window ends, not a straight :math:`z(t)`.
+    ``"lsq"`` uses every sample and so is the least sensitive to sampling noise of a front
+    that advances steadily, but it follows the raw series (negative jumps included).
+
+    A strip whose front stalls gets :math:`v \approx 0` from every method; a strip that
+    never holds fluid (all NaN), or whose front never reaches `start_depth` inside the window,
+    gets 0 if `dry_as_zero` (the paper counts dry parts of the fracture as "flow velocities
+    close to zero") and NaN otherwise. A window with a single usable sample gives NaN.
+
+    Parameters
+    ----------
+    times : (T,) array_like
+        Sample times [s], increasing.
+    depths : (T, n) array_like
+        Front depth per strip [m] (NaN: no fluid), e.g. from :func:`load_front_csv`.
+    t_start, t_end : float, optional
+        Time window [s]; default: all samples.
+    method : {"arrival", "increments", "lsq"}
+    start_depth : float, default 0
+        Depth [m] where the measurement starts (e.g. below the inlet piston zone).
+    end_depth : float, optional
+        Depth [m] where it ends (the outlet, or somewhat above it); default: no limit.
+    dry_as_zero : bool, default True
+        Velocity of strips the front never reaches (see above).
+
+    Returns
+    -------
+    (n,) ndarray
+        :math:`v_{sec}^i` [m/s].
+    """
+    if method not in VELOCITY_METHODS:
+        raise ValueError(f"method must be one of {VELOCITY_METHODS}, got {method!r}")
+    t = np.asarray(times, dtype=float).ravel()
+    z = np.asarray(depths, dtype=float)
+    if z.ndim == 1:
+        z = z[:, None]
+    if z.shape[0] != t.shape[0]:
+        raise ValueError(f"depths has {z.shape[0]} rows but times has {t.shape[0]} samples")
+    if np.any(np.diff(t) <= 0):
+        raise ValueError("times must be strictly increasing")
+    win = np.ones(t.shape, dtype=bool)
+    if t_start is not None:
+        win &= t >= t_start
+    if t_end is not None:
+        win &= t <= t_end
+    t, z = t[win], z[win]
+    zb = math.inf if end_depth is None else float(end_depth)
+    if not zb > start_depth:
+        raise ValueError(f"end_depth ({end_depth}) must be > start_depth ({start_depth})")
+    dry = 0.0 if dry_as_zero else math.nan
+    out = np.full(z.shape[1], math.nan)
+    for i in range(z.shape[1]):
+        zi = z[:, i]
+        fin = np.isfinite(zi)
+        if not fin.any() or not np.nanmax(zi) >= start_depth:
+            out[i] = dry
+            continue
+        if method == "arrival":
+            r = np.fmax.accumulate(np.where(fin, zi, -np.inf))
+            if r[0] >= start_depth:
+                t0, z0 = float(t[0]), float(r[0])
+            else:
+                t0, z0 = _first_passage(t, r, start_depth), float(start_depth)
+            if r[-1] >= zb:
+                t1, z1 = _first_passage(t, r, zb), zb
+            else:
+                t1, z1 = float(t[-1]), float(r[-1])
+            out[i] = (z1 - z0) / (t1 - t0) if t1 > t0 else math.nan
+            continue
+        k0 = int(np.argmax(fin & (zi >= start_depth)))
+        reached = np.nonzero(fin & (zi >= zb))[0]
+        k1 = int(reached[0]) if len(reached) else len(zi) - 1
+        idx = np.arange(k0, k1 + 1)
+        idx = idx[fin[idx]]
+        if len(idx) < 2:
+            continue
+        ts, zs = t[idx], zi[idx]
+        if method == "increments":
+            out[i] = float(np.mean(np.diff(zs) / np.diff(ts)))
+        else:
+            tc = ts - ts.mean()
+            out[i] = float(np.dot(tc, zs - zs.mean()) / np.dot(tc, tc))
+    return out
+
+
+class FrontStatistics(NamedTuple):
+    """Mean front velocity v̄ [m/s] (Eq 25), its standard deviation σ_v [m/s], strips used."""
+
+    mean: float
+    std: float
+    n: int
+
+
+def front_statistics(v_sec: Sequence[float] | np.ndarray) -> FrontStatistics:
+    r"""Mean front velocity and its spread over the strips (Eq 25).
+
+    .. math::
+        \bar v = \frac1n\sum_{i=1}^n v_{sec}^i, \qquad
+        \sigma_v = \Big[\frac1n\sum_{i=1}^n (v_{sec}^i - \bar v)^2\Big]^{1/2}
+
+    σ_v is the population standard deviation in m/s (absolute, not σ/v̄: Table 1's floor of
+    about 0.002 for Q ≥ 3e-4 m³/s does not scale with v̄; physics.md §11).
+
+    Parameters
+    ----------
+    v_sec : (n,) array_like
+        Velocities per strip [m/s]; NaN entries are left out.
+
+    Returns
+    -------
+    FrontStatistics
+        ``(mean, std, n)``; NaN, NaN, 0 if no strip has a finite velocity.
+    """
+    v = np.asarray(v_sec, dtype=float).ravel()
+    v = v[np.isfinite(v)]
+    if len(v) == 0:
+        return FrontStatistics(math.nan, math.nan, 0)
+    return FrontStatistics(float(v.mean()), float(v.std()), len(v))
+
+
+# -- stability and normalisation ----------------------------------------------------------------
+def specific_discharge(Q: float | np.ndarray, b: float, d: float) -> float | np.ndarray:
+    r"""Specific discharge (Eq 26), :math:`q = Q/(b d)` [m/s].
+
+    Parameters
+    ----------
+    Q : float or ndarray
+        Volumetric injection rate [m³/s].
+    b : float
+        Aperture [m].
+    d : float
+        Fracture width [m].
+    """
+    return np.asarray(Q, dtype=float) / (b * d) if np.ndim(Q) else float(Q) / (b * d)
+
+
+def saturated_conductivity(b: float, rho: float = 1000.0, g: float = 9.81,
+                           mu: float = 1.296e-3) -> float:
+    r"""Saturated hydraulic conductivity of a parallel-plate fracture (Eq 23) [m/s].
+
+    .. math:: K_s = \frac{k\rho g}{\mu} = \frac{\rho g b^2}{12\mu}, \qquad k = \frac{b^2}{12}
+
+    Parameters
+    ----------
+    b : float
+        Aperture [m].
+    rho : float
+        Density [kg/m³].
+    g : float
+        Gravitational acceleration [m/s²].
+    mu : float
+        Dynamic viscosity [Pa s].
+
+    Returns
+    -------
+    float
+        K_s [m/s]; 2.52 m/s for b = 2 mm and water (physics.md §9).
+    """
+    return rho * g * b * b / (12.0 * mu)
+
+
+def critical_flux(b: float, d: float, rho: float = 1000.0, g: float = 9.81,
+                  mu: float = 1.296e-3, phi: float = 0.0) -> float:
+    r"""Injection rate at the stability limit of Eq 22 [m³/s].
+
+    .. math:: Q_{crit} = K_s \cos\varphi \; b\, d
+
+    Parameters
+    ----------
+    b, d : float
+        Aperture and width [m].
+    rho, g, mu : float
+        Density [kg/m³], gravity [m/s²], viscosity [Pa s].
+    phi : float, default 0
+        Inclination of the fracture from the vertical [rad].
+
+    Returns
+    -------
+    float
+        Q_crit [m³/s]; 5.05e-4 m³/s for the paper's set-up (b = 2 mm, d = 0.1 m).
+    """
+    return saturated_conductivity(b, rho, g, mu) * math.cos(phi) * b * d
+
+
+def is_stable(q: float | np.ndarray, Ks: float, phi: float = 0.0) -> bool | np.ndarray:
+    r"""Whether the front is gravitationally stable (Eq 22).
+
+    Unstable if :math:`q < K_s\cos\varphi`; returns ``q >= K_s cos(phi)``.
+
+    Parameters
+    ----------
+    q : float or ndarray
+        Specific discharge [m/s] (Eq 26).
+    Ks : float
+        Saturated conductivity [m/s] (Eq 23).
+    phi : float, default 0
+        Inclination from the vertical [rad].
+    """
+    res = np.asarray(q, dtype=float) >= Ks * math.cos(phi)
+    return bool(res) if res.ndim == 0 else res
+
+
+def normalised_velocity(v: float | np.ndarray, b: float) -> float | np.ndarray:
+    r"""Aperture-normalised velocity (Eq 27), :math:`v^* = \bar v / b` [1/s].
+
+    Parameters
+    ----------
+    v : float or ndarray
+        Mean front (or finger) velocity [m/s].
+    b : float
+        Aperture [m].
+    """
+    return np.asarray(v, dtype=float) / b if np.ndim(v) else float(v) / b
+
+
+def scaled_velocity(v: float | np.ndarray, Ks: float, phi: float = 0.0,
+                    kr: float = 1.0) -> float | np.ndarray:
+    r"""Scaled fingertip velocity of Eq 35, :math:`\hat v = v/(K_s k_r \cos\varphi)` [-].
+
+    Parameters
+    ----------
+    v : float or ndarray
+        Fingertip velocity [m/s].
+    Ks : float
+        Saturated conductivity [m/s].
+    phi : float, default 0
+        Inclination from the vertical [rad].
+    kr : float, default 1
+        Relative permeability of the (saturated) tip.
+    """
+    den = Ks * kr * math.cos(phi)
+    return np.asarray(v, dtype=float) / den if np.ndim(v) else float(v) / den
+
+
+class PowerLawFit(NamedTuple):
+    """``vstar = prefactor * q**p``; ``r2`` is the coefficient of determination in log-log."""
+
+    p: float
+    prefactor: float
+    r2: float
+
+
+def power_law_fit(q: Sequence[float] | np.ndarray,
+                  vstar: Sequence[float] | np.ndarray) -> PowerLawFit:
+    r"""Fit :math:`v^* = C q^p` by least squares in log-log (Eq 27 scaling).
+
+    .. math:: \ln v^* = \ln C + p \ln q
+
+    The paper reports p = 0.50–0.55 (simulations) and 0.48 (Nicholl & Glass 2005).
+
+    Parameters
+    ----------
+    q : array_like
+        Specific discharge [m/s].
+    vstar : array_like
+        Normalised velocity [1/s]. Pairs with a non-positive or non-finite entry are left out.
+
+    Returns
+    -------
+    PowerLawFit
+        ``(p, prefactor, r2)``: exponent, C in the units of v* for q in m/s, and R² of the
+        log-log regression. NaNs if fewer than two usable points.
+    """
+    x = np.asarray(q, dtype=float).ravel()
+    y = np.asarray(vstar, dtype=float).ravel()
+    if x.shape != y.shape:
+        raise ValueError(f"q and vstar differ in length ({len(x)} vs {len(y)})")
+    ok = np.isfinite(x) & np.isfinite(y) & (x > 0) & (y > 0)
+    lx, ly = np.log(x[ok]), np.log(y[ok])
+    if len(lx) < 2 or np.ptp(lx) == 0:
+        return PowerLawFit(math.nan, math.nan, math.nan)
+    xc = lx - lx.mean()
+    p = float(np.dot(xc, ly - ly.mean()) / np.dot(xc, xc))
+    c = float(ly.mean() - p * lx.mean())
+    res = ly - (c + p * lx)
+    ss_tot = float(np.sum((ly - ly.mean()) ** 2))
+    r2 = 1.0 - float(np.sum(res**2)) / ss_tot if ss_tot > 0 else 1.0
+    return PowerLawFit(p, math.exp(c), r2)

@@ -1,0 +1,138 @@
+"""Fracture scenes: smooth or self-affine rough walls, constant-flux inlet, outlet.
+
+Coordinates (physics.md §9-11): x across the width d (periodic), y across the
+aperture b (normal to the mean wall plane), z along the fracture length L.  The
+fracture occupies -L <= z < 0; fluid enters at the top (z = 0) and flows towards
+-z.  Above the top, the walls continue over a *buffer* that holds the inlet's
+piston zone.  Gravity acts along -z for a vertical fracture; an inclination φ
+(from the vertical) tilts it towards -y:  g = g (0, -sin φ, -cos φ).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .domain import Domain
+from .geometry.rough import HeightField, diamond_square, spectral_surface
+from .geometry.walls import n_wall_layers, rough_fracture_walls
+from .params import ParameterError
+from .sources import ConstantFluxInlet, Outlet
+
+
+@dataclass
+class FractureSpec:
+    """Geometry of a fracture (SI units).
+
+    width d [m] (x, periodic), length L [m] (z), aperture b [m] (y), inclination
+    φ [deg] from the vertical, roughness "smooth" or "self_affine" with Hurst
+    exponent ζ, initial maximum displacement D [m] and seed; generator
+    "spectral" or "diamond_square"; wall layers (0: the minimum for full kernel
+    support); buffer [m] above the top for the inlet (0: 2 h).
+    """
+
+    width: float
+    length: float
+    aperture: float
+    inclination: float = 0.0
+    roughness: str = "smooth"
+    hurst: float = 0.75
+    rough_D: float = 0.0
+    seed: int = 1
+    generator: str = "spectral"
+    layers: int = 0
+    buffer: float = 0.0
+    g: float = 9.81
+
+    def gravity(self) -> np.ndarray:
+        phi = math.radians(self.inclination)
+        return self.g * np.array([0.0, -math.sin(phi), -math.cos(phi)])
+
+
+def _snap(v: float, dx: float, name: str) -> int:
+    n = v / dx
+    if abs(n - round(n)) > 1e-6 or round(n) < 1:
+        raise ParameterError(f"fracture.{name}: must be a positive multiple of dx = {dx:g} m, "
+                             f"got {v:g} m ({n:.4g} dx)")
+    return int(round(n))
+
+
+def height_field(spec: FractureSpec, dx: float, z_span: tuple[float, float]) -> HeightField:
+    """Wall-0 surface y = f(x, z) [m]: zero for smooth walls, self-affine otherwise.
+
+    Periodic across the width (period d); along z it spans the fracture plus buffer.
+    """
+    nx = _snap(spec.width, dx, "width")
+    span = z_span[1] - z_span[0]
+    if spec.roughness == "smooth" or spec.rough_D == 0.0:
+        return HeightField(np.zeros((2, nx)), spec.width / nx, True, False,
+                           origin=(0.0, z_span[0]))
+    if spec.generator == "spectral":
+        nz = int(math.ceil(span / dx)) + 1
+        f = spectral_surface((nz, nx), dx, spec.hurst, spec.rough_D, spec.seed)
+    else:
+        # square 2^n grid over the width, repeated tiles: periodic in x and z
+        n = int(math.ceil(math.log2(nx)))
+        tiles = int(math.ceil(span / spec.width)) + 1
+        f = diamond_square(n, spec.hurst, spec.rough_D, spec.width / 2**n, spec.seed,
+                           base_shape=(tiles, 1))
+    f.origin = (0.0, z_span[0])
+    # flat walls across the inlet buffer (z >= 0), so the piston zone's straight
+    # lattice columns never cut into a sloping wall
+    iz0 = int(math.floor((0.0 - z_span[0]) / f.spacing))
+    if 0 <= iz0 < f.z.shape[0]:
+        f.z[iz0:, :] = f.z[iz0, :]
+    return f
+
+
+def build_fracture(spec: FractureSpec, dx: float, h: float):
+    """Solid wall particles, the wall surface, the domain and the z range.
+
+    Returns (solid (N,3), wall_id (N,), field, domain, z_top_of_walls).
+    """
+    nx = _snap(spec.width, dx, "width")
+    _snap(spec.length, dx, "length")
+    _snap(spec.aperture, dx, "aperture")
+    layers = spec.layers or n_wall_layers(h, dx)
+    buffer = spec.buffer if spec.buffer > 0 else 2.0 * h
+    nb = int(math.ceil(buffer / dx))
+    buffer = nb * dx
+    z_lo, z_hi = -spec.length, buffer
+    field = height_field(spec, dx, (z_lo, z_hi))
+    solid, wall_id = rough_fracture_walls(field, spec.aperture, dx, layers,
+                                          ((0.0, nx * dx), (z_lo, z_hi)), normal_axis=1)
+    y_lo = float(solid[:, 1].min()) - h
+    y_hi = float(solid[:, 1].max()) + h
+    dom = Domain([0.0, y_lo, z_lo - 2.0 * h], [nx * dx, y_hi, z_hi + 2.0 * h],
+                 [True, False, False])
+    return solid, wall_id, field, dom, z_hi
+
+
+def inlet_cells(field: HeightField, spec: FractureSpec, dx: float, z: float) -> np.ndarray:
+    """(x, y) of the lattice cells between the walls at height z (same lattice as walls)."""
+    nx = _snap(spec.width, dx, "width")
+    nb = _snap(spec.aperture, dx, "aperture")
+    xs = (np.arange(nx) + 0.5) * dx
+    f = field(xs, np.full(nx, z))
+    # the wall lattice along y is y = (k + 1/2) dx; fluid cells satisfy f <= y < f + b
+    k0 = np.ceil(f / dx - 0.5 - 1e-9)
+    ys = (k0[:, None] + 0.5 + np.arange(nb)[None, :]) * dx
+    return np.column_stack([np.repeat(xs, nb), ys.ravel()])
+
+
+def make_inlet_outlet(spec: FractureSpec, field: HeightField, Q: float, dx: float, mass: float,
+                      z_top: float, rho0: float) -> tuple[ConstantFluxInlet, Outlet]:
+    """Inlet with its piston zone filling the buffer, and the outlet at z = -L."""
+    cells = inlet_cells(field, spec, dx, 0.0)
+    inlet = ConstantFluxInlet(Q, cells, (0, 1), 2, top=z_top - 0.5 * dx, release=0.0, dx=dx,
+                              mass=mass, flow_sign=-1, rho0=rho0)
+    return inlet, Outlet(2, -spec.length, flow_sign=-1)
+
+
+def hydraulics(spec: FractureSpec, rho: float, mu: float) -> dict[str, float]:
+    """K_s = ρ g b²/(12 μ) [m/s] (Eq 23) and Q_crit = K_s cos φ b d [m^3/s] (Eq 22)."""
+    ks = rho * spec.g * spec.aperture**2 / (12.0 * mu)
+    return {"K_s": ks, "Q_crit": ks * math.cos(math.radians(spec.inclination))
+            * spec.aperture * spec.width}

@@ -1,0 +1,145 @@
+"""Particle sources and sinks: constant-flux inlet and outlet (physics.md §11).
+
+Sources are called by the Simulation at the end of every step (after the
+corrector); they may add or remove particles and then call
+``sim.particles_changed()``.  Their schedule state is checkpointed so a restarted
+run injects exactly the same particles.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from .particles import FLUID
+
+
+class ConstantFluxInlet:
+    r"""Inject fluid at volumetric flux Q [m^3/s] by inserting lattice layers.
+
+    The inlet cross-section is a fixed set of lattice cells (``cells``: their two
+    coordinates across the flow).  A *piston zone* of length ``piston`` [m] below
+    the insertion plane moves kinematically at :math:`\mathbf v = -q\,\hat{\mathbf e}`
+    along the flow with :math:`q = Q / (n_{cells}\Delta x^2)`, so the mass flux is
+    exactly :math:`\rho_0 Q`: after time t, :math:`\lfloor q t/\Delta x\rfloor` layers
+    have been inserted, each of :math:`n_{cells}` particles of mass :math:`\rho_0
+    \Delta x^3`.  Particles leave the piston zone and are released to the dynamics
+    when they cross ``release`` (the fracture top).
+
+    Parameters
+    ----------
+    Q : volumetric flux [m^3/s].
+    cells : (n, 2) positions across the flow of the inlet lattice cells [m].
+    cross_axes : the two axes of ``cells``; flow_axis : the third.
+    top : coordinate of the first (upper) layer at t = 0 [m]; release : [m].
+    flow_sign : -1 if the flow goes towards decreasing coordinate.
+    dx : lattice spacing [m]; mass : particle mass [kg].
+    """
+
+    state_key = "inlet"
+
+    def __init__(self, Q: float, cells: np.ndarray, cross_axes: tuple[int, int],
+                 flow_axis: int, top: float, release: float, dx: float, mass: float,
+                 flow_sign: int = -1, rho0: float = 1000.0) -> None:
+        if not Q > 0:
+            raise ValueError(f"injection.Q: must be > 0 m^3/s, got {Q}")
+        self.Q = float(Q)
+        self.cells = np.asarray(cells, dtype=float).reshape(-1, 2)
+        if len(self.cells) == 0:
+            raise ValueError("inlet has no lattice cells")
+        self.cross_axes = cross_axes
+        self.flow_axis = flow_axis
+        self.top = float(top)
+        self.release = float(release)
+        self.dx = float(dx)
+        self.mass = float(mass)
+        self.flow_sign = int(flow_sign)
+        self.rho0 = rho0
+        self.q_cells = self.Q / (len(self.cells) * self.dx**2)  # piston speed [m/s]
+        self.n_layers = 0          # layers inserted so far (beyond the initial piston)
+
+    @property
+    def velocity(self) -> np.ndarray:
+        v = np.zeros(3)
+        v[self.flow_axis] = self.flow_sign * self.q_cells
+        return v
+
+    def initial_particles(self) -> np.ndarray:
+        """Lattice layers filling the piston zone at t = 0 (top layer at ``top``)."""
+        n = int(math.floor(abs(self.top - self.release) / self.dx + 1e-9))
+        return np.concatenate([self._layer(self.top + self.flow_sign * k * self.dx)
+                               for k in range(max(n, 1))])
+
+    def _layer(self, coord: float) -> np.ndarray:
+        x = np.empty((len(self.cells), 3))
+        x[:, self.cross_axes[0]] = self.cells[:, 0]
+        x[:, self.cross_axes[1]] = self.cells[:, 1]
+        x[:, self.flow_axis] = coord
+        return x
+
+    def injected_volume(self) -> float:
+        """Volume inserted after t = 0 [m^3] (lattice cells x dx^3)."""
+        return self.n_layers * len(self.cells) * self.dx**3
+
+    def in_piston(self, sim: Any) -> np.ndarray:
+        ps = sim.particles
+        z = ps.x[:, self.flow_axis]
+        beyond = (z - self.release) * (-self.flow_sign) < 0  # still above the release plane
+        return (ps.phase == FLUID) & beyond
+
+    def apply(self, sim: Any) -> None:
+        ps = sim.particles
+        pis = self.in_piston(sim)
+        v = self.velocity
+        ps.v[pis] = v
+        ps.vest[pis] = v
+        ps.a[pis] = 0.0
+        due = int(math.floor(self.q_cells * sim.time / self.dx + 1e-9))
+        if due > self.n_layers:
+            new = []
+            for k in range(self.n_layers + 1, due + 1):
+                # layer k entered at t_k = k dx / q; it has since moved q (t - t_k)
+                lag = self.q_cells * sim.time - k * self.dx
+                new.append(self._layer(self.top + self.flow_sign * lag))
+            x = np.concatenate(new)
+            ps.add(x, self.mass, FLUID, v, self.rho0)
+            self.n_layers = due
+            sim.particles_changed()
+
+    def state(self) -> dict[str, Any]:
+        return {"n_layers": self.n_layers}
+
+    def restore(self, st: dict[str, Any]) -> None:
+        self.n_layers = int(st.get("n_layers", self.n_layers))
+
+
+class Outlet:
+    """Delete fluid particles beyond ``position`` along ``axis`` (flow_sign -1: below it)."""
+
+    state_key = "outlet"
+
+    def __init__(self, axis: int, position: float, flow_sign: int = -1) -> None:
+        self.axis = axis
+        self.position = float(position)
+        self.flow_sign = int(flow_sign)
+        self.removed_mass = 0.0
+        self.removed = 0
+
+    def apply(self, sim: Any) -> None:
+        ps = sim.particles
+        z = ps.x[:, self.axis]
+        out = (ps.phase == FLUID) & ((z - self.position) * self.flow_sign > 0)
+        if np.any(out):
+            self.removed_mass += float(ps.m[out].sum())
+            self.removed += int(out.sum())
+            ps.remove(out)
+            sim.particles_changed()
+
+    def state(self) -> dict[str, Any]:
+        return {"removed_mass": self.removed_mass, "removed": self.removed}
+
+    def restore(self, st: dict[str, Any]) -> None:
+        self.removed_mass = float(st.get("removed_mass", 0.0))
+        self.removed = int(st.get("removed", 0))

@@ -1,0 +1,989 @@
+r"""Parameter sweeps over fracture scenes, and the paper's Tables 1 and 2 from their results.
+
+A *sweep file* (TOML) names a base scene and the values to vary; every combination
+(Cartesian product, first key outermost) is one *case*, run in its own folder::
+
+    base = "reduced_fracture.toml"          # relative to the sweep file
+    name = "roughness_study"                # optional; default: the file's stem
+
+    [vary]
+    "injection.Q" = [4e-6, 2e-5, 1e-4, 5e-4]
+    "fracture.roughness" = ["smooth", "D10"]
+
+    [overrides]                             # optional: set in every case
+    "output.vtu_every" = 0.05
+
+    [roughness.D10]                         # preset: label "D10" of a key ending in .roughness
+    "fracture.roughness" = "self_affine"
+    "fracture.rough_D" = 0.01
+    "fracture.hurst" = 0.75
+    "fracture.seed" = 1
+
+    [Q."4e-06"]                             # presets also work per numeric value
+    "run.t_end" = 2.0
+
+    [analysis]                              # optional: how v_sec is computed (Eq 24)
+    method = "arrival"                      # "arrival" | "increments" | "lsq"
+    start_depth = 0.0                       # m below the inlet
+    end_depth = 0.29                        # m; default: fracture.length of the case
+    # t_start, t_end (s): optional time window; dry_as_zero = true
+
+    [table]                                 # optional
+    rows = "injection.Q"                    # default: the first all-numeric vary key
+    aperture = 0.002                        # m; default: fracture.aperture of the cases
+    width = 0.1                             # m; default: fracture.width of the cases
+    # paper = {D10 = "D10"}                 # column label -> paper column (smooth, D10, D20)
+
+Presets. Any top-level table other than the reserved ``base, name, vary, overrides, analysis,
+table, presets`` is a preset group, named by a vary key's last component (``roughness``) or
+by the full key (``["fracture.roughness".D10]``); ``[presets.<group>.<label>]`` works too.
+A *string* value with a preset expands into the preset's keys only (the varied key itself is
+set only if the preset sets it); a string without a preset, and every non-string value, sets
+the varied key itself (a non-string value's preset, looked up by its label, is added). Keys
+inside a preset may be quoted (``"fracture.rough_D"``) or nested (``[roughness.D10.fracture]``).
+
+Case folders are named ``<short>=<label>_...`` in vary order, e.g. ``Q=4e-06_roughness=smooth``
+(short: the key's last component, or the full key where two keys share one; labels of floats
+use ``format(v, "g")``).
+
+Each case is run like ``pysph-frac run --resume``: an interrupted case continues from its
+latest checkpoint, and a case whose folder holds ``done.json`` (written atomically when it
+finishes, with its front statistics) is skipped. The base scene's ``[analysis]`` section
+makes the scene add a :class:`~pysph_frac.analysis.front.FrontTracker`, which writes
+``front.csv`` in each case folder.
+
+At the end (or with ``report_only``) :func:`assemble_tables` writes, in the sweep folder,
+``table1.csv``/``table1.md`` (rows Q; v̄ and σ_v per column, Eq 25), ``table2.csv``/
+``table2.md`` (q = Q/(bd) and v* = v̄/b, Eqs 26-27, with the power-law fit v* = C q^p per
+column) and ``fits.json``, beside the paper's values (:data:`PAPER_TABLE1`,
+:data:`PAPER_TABLE2`).
+"""
+
+from __future__ import annotations
+
+import csv
+import itertools
+import json
+import logging
+import math
+import os
+import re
+import sys
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .analysis.front import (
+    FRONT_CSV,
+    FRONT_META,
+    VELOCITY_METHODS,
+    front_statistics,
+    load_front_csv,
+    power_law_fit,
+    section_velocities,
+)
+from .io.atomic import atomic_write, write_json_atomic
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+log = logging.getLogger(__name__)
+
+__all__ = [
+    "DONE",
+    "MANIFEST",
+    "NICHOLL_GLASS_2005",
+    "PAPER_POWER_LAW",
+    "PAPER_SETUP",
+    "PAPER_TABLE1",
+    "PAPER_TABLE2",
+    "Case",
+    "CaseResult",
+    "Sweep",
+    "SweepError",
+    "assemble_tables",
+    "case_name",
+    "collect_results",
+    "expand_cases",
+    "load_sweep",
+    "paper_column",
+    "run_sweep",
+    "scene_runner",
+    "scene_validator",
+    "sweep_from_dict",
+]
+
+DONE = "done.json"
+MANIFEST = "sweep.json"
+
+# -- the paper's numbers -----------------------------------------------------------------------
+# Shigorina, Tartakovsky & Kordilla (2019), "Investigation of gravity-driven infiltration
+# instabilities in smooth and rough fractures using a pairwise-force smoothed particle
+# hydrodynamics model", Vadose Zone J. 18:180115, doi:10.2136/vzj2018.08.0159.
+# Table 1 (mean front velocity v_mean, m/s, and its standard deviation over 20 sections;
+# m/s, see physics.md §11) and Table 2 (q = Q/(b d), m/s; v* = v_mean/b, 1/s), for the
+# 10 x 30 cm fracture with b = 2 mm; rough walls: Hurst exponent 0.75, D = 10 or 20 mm.
+# Copied from /work/shared/data/paper_table1.csv and paper_table2.csv.
+PAPER_SETUP: dict[str, float] = {"aperture_m": 2.0e-3, "width_m": 0.1, "length_m": 0.3,
+                                 "rho_kg_m3": 1000.0, "g_m_s2": 9.81, "mu_Pa_s": 1.296e-3}
+PAPER_TABLE1: dict[str, Any] = {
+    "Q": (4e-6, 8e-6, 2e-5, 4e-5, 6e-5, 1e-4, 3e-4, 5e-4, 8e-4),
+    "smooth": {"v_mean": (0.15, 0.25, 0.41, 0.55, 0.69, 0.89, 1.63, 2.53, 3.69),
+               "sd": (0.0346, 0.0813, 0.0291, 0.0154, 0.0035, 0.0023, 0.0021, 0.0020, 0.0020)},
+    "D10": {"v_mean": (0.13, 0.21, 0.36, 0.50, 0.61, 0.71, 1.55, 2.50, 3.60),
+            "sd": (0.0368, 0.0927, 0.0433, 0.0251, 0.0047, 0.0036, 0.0033, 0.0030, 0.0030)},
+    "D20": {"v_mean": (0.12, 0.23, 0.32, 0.43, 0.53, 0.65, 1.45, 2.41, 3.50),
+            "sd": (0.0387, 0.0956, 0.0477, 0.0339, 0.0075, 0.0061, 0.0039, 0.0032, 0.0031)},
+}
+# Table 2, simulated columns (same row order as Table 1; q = 2.53 is the paper's value for
+# Q = 5.06e-4 m^3/s).
+PAPER_TABLE2: dict[str, Any] = {
+    "Q": PAPER_TABLE1["Q"],
+    "q": (0.02, 0.04, 0.10, 0.20, 0.30, 0.50, 1.50, 2.53, 4.00),
+    "smooth": (76.0, 120.0, 240.0, 270.0, 340.0, 450.0, 820.0, 1300.0, 1900.0),
+    "D10": (64.0, 120.0, 180.0, 250.0, 300.0, 360.0, 780.0, 1200.0, 1800.0),
+    "D20": (60.0, 110.0, 160.0, 210.0, 280.0, 330.0, 730.0, 1200.0, 1800.0),
+}
+# Table 2, experimental columns: Nicholl & Glass (2005, Fig 27), textured-glass cell
+# 30 x 60 cm, b = 0.2255 mm; q (m/s) and finger velocity normalised by the aperture (1/s).
+NICHOLL_GLASS_2005: dict[str, Any] = {
+    "aperture_m": 0.2255e-3,
+    "q": (1.7e-5, 3.7e-5, 7.4e-5, 1.7e-4, 3.7e-4, 7.4e-4, 9.9e-4, 1.48e-3, 2.46e-3),
+    "vf_star": (7.39, 9.24, 13.3, 20.7, 29.6, 37.0, 48.0, 59.1, 81.3),
+}
+# The exponents p of v* = C q^p stated in the paper's text (Fig 7 shows lines p = 0.5, 0.53).
+# Note: a log-log least-squares fit of Table 2 itself gives p = 0.58 (smooth), 0.59 (D10),
+# 0.61 (D20) and 0.48 (experiment).
+PAPER_POWER_LAW: dict[str, Any] = {"simulation": (0.50, 0.55), "experiment": 0.48}
+#: stagnant fingertip lengths of Fig 8 [m] (Eq 32) and the exponent of Eq 36
+PAPER_TIP = {"L_bar_sim_m": 0.010, "L_bar_exp_m": 0.0285, "eps": 0.1}
+
+_RESERVED = ("base", "name", "vary", "overrides", "analysis", "table", "presets")
+_ANALYSIS_KEYS = ("method", "start_depth", "end_depth", "t_start", "t_end", "dry_as_zero")
+_TABLE_KEYS = ("rows", "aperture", "width", "paper")
+_PAPER_ALIASES = {"smooth": "smooth", "d10": "D10", "d20": "D20", "rough_d10": "D10",
+                  "rough_d20": "D20"}
+
+
+class SweepError(ValueError):
+    """A sweep file failed validation; ``errors`` holds one message per problem."""
+
+    def __init__(self, source: str, errors: Sequence[str]) -> None:
+        self.source = source
+        self.errors = list(errors)
+        super().__init__("\n".join(f"{source}: {e}" for e in self.errors))
+
+
+@dataclass(frozen=True)
+class Case:
+    """One combination of the varied values.
+
+    Attributes
+    ----------
+    name : str
+        Folder name, e.g. ``Q=4e-06_roughness=smooth``.
+    values : dict
+        Varied key -> value (as in the sweep file).
+    labels : dict
+        Varied key -> label used in the name and the tables.
+    overrides : dict
+        Dotted scene key -> value applied to the base scene (common overrides, then presets).
+    base : Path
+        The base scene file.
+    """
+
+    name: str
+    values: dict[str, Any]
+    labels: dict[str, str]
+    overrides: dict[str, Any]
+    base: Path
+
+
+@dataclass
+class Sweep:
+    """A validated sweep file."""
+
+    source: str
+    base: Path
+    name: str
+    vary: dict[str, list[Any]]
+    overrides: dict[str, Any] = field(default_factory=dict)
+    presets: dict[str, dict[str, dict[str, Any]]] = field(default_factory=dict)
+    analysis: dict[str, Any] = field(default_factory=dict)
+    table: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def cases(self) -> list[Case]:
+        """All cases, in order (see :func:`expand_cases`)."""
+        return expand_cases(self)
+
+    @property
+    def row_key(self) -> str | None:
+        """The vary key of the table rows (Q)."""
+        if self.table.get("rows"):
+            return str(self.table["rows"])
+        for k, vals in self.vary.items():
+            if all(_is_number(v) for v in vals):
+                return k
+        return None
+
+    @property
+    def column_keys(self) -> list[str]:
+        """The vary keys whose combinations make the table columns."""
+        return [k for k in self.vary if k != self.row_key]
+
+
+# -- loading --------------------------------------------------------------------------------------
+def _is_number(v: Any) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool)
+
+
+def _flatten(d: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in d.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, Mapping):
+            out.update(_flatten(v, key + "."))
+        else:
+            out[key] = v
+    return out
+
+
+def load_sweep(path: str | os.PathLike[str]) -> Sweep:
+    """Read and validate a sweep file; raise :class:`SweepError` listing every problem.
+
+    Parameters
+    ----------
+    path : path
+        The sweep TOML file; ``base`` is resolved relative to its folder.
+
+    Returns
+    -------
+    Sweep
+    """
+    p = Path(path)
+    try:
+        raw = tomllib.loads(p.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError) as exc:
+        raise SweepError(str(p), [f"cannot read sweep file: {exc}"]) from None
+    except tomllib.TOMLDecodeError as exc:
+        raise SweepError(str(p), [f"TOML syntax error: {exc}"]) from None
+    raw.setdefault("name", p.stem)
+    return sweep_from_dict(raw, source=str(p), root=p.parent)
+
+
+def sweep_from_dict(raw: Mapping[str, Any], source: str = "<dict>",
+                    root: str | os.PathLike[str] = ".") -> Sweep:
+    """Validate a sweep given as a dict (as tomllib returns it).
+
+    Parameters
+    ----------
+    raw : mapping
+        The parsed sweep file.
+    source : str
+        Names the sweep in messages.
+    root : path
+        Folder that ``base`` is relative to.
+
+    Returns
+    -------
+    Sweep
+    """
+    errors: list[str] = []
+    base = raw.get("base")
+    if not isinstance(base, str) or not base:
+        errors.append("base: missing; give base = \"scene.toml\" (relative to the sweep file)")
+        base_path = Path()
+    else:
+        base_path = Path(root) / base
+    name = raw.get("name", "sweep")
+    if not isinstance(name, str) or not name:
+        errors.append(f"name: expected a non-empty string, got {name!r}")
+        name = "sweep"
+
+    vary: dict[str, list[Any]] = {}
+    rv = raw.get("vary")
+    if not isinstance(rv, Mapping) or not rv:
+        errors.append("vary: missing; give a [vary] table of \"section.key\" = [values]")
+    else:
+        for k, vals in _flatten(rv).items():
+            if "." not in k:
+                errors.append(f"vary.{k}: keys must be dotted scene keys (\"section.key\")")
+                continue
+            if not isinstance(vals, list) or not vals:
+                errors.append(f"vary.\"{k}\": expected a non-empty array of values, got {vals!r}")
+                continue
+            bad = [v for v in vals if not (_is_number(v) or isinstance(v, str | bool))]
+            if bad:
+                errors.append(f"vary.\"{k}\": values must be numbers, strings or booleans, "
+                              f"got {bad[0]!r}")
+                continue
+            labels = [_label(v) for v in vals]
+            dup = sorted({x for x in labels if labels.count(x) > 1})
+            if dup:
+                errors.append(f"vary.\"{k}\": repeated value(s) {', '.join(dup)}")
+                continue
+            vary[k] = list(vals)
+
+    overrides: dict[str, Any] = {}
+    ro = raw.get("overrides", {})
+    if not isinstance(ro, Mapping):
+        errors.append(f"overrides: expected a table, got {ro!r}")
+    else:
+        overrides = _flatten(ro)
+        for k in overrides:
+            if "." not in k:
+                errors.append(f"overrides.{k}: keys must be dotted scene keys")
+        for k in set(overrides) & set(vary):
+            errors.append(f"overrides.\"{k}\": also varied in [vary]")
+
+    presets: dict[str, dict[str, dict[str, Any]]] = {}
+    groups: dict[str, Any] = {k: v for k, v in raw.items() if k not in _RESERVED}
+    rp = raw.get("presets", {})
+    if isinstance(rp, Mapping):
+        groups.update(rp)
+    else:
+        errors.append(f"presets: expected a table, got {rp!r}")
+    for g, tbl in groups.items():
+        if not isinstance(tbl, Mapping) or not all(isinstance(v, Mapping) for v in tbl.values()):
+            errors.append(f"{g}: unknown key (not a preset group of tables [{g}.<label>]); "
+                          f"reserved keys: {', '.join(_RESERVED)}")
+            continue
+        presets[g] = {str(label): _flatten(v) for label, v in tbl.items()}
+        for label, keys in presets[g].items():
+            for k in keys:
+                if "." not in k:
+                    errors.append(f"{g}.{label}.{k}: preset keys must be dotted scene keys")
+
+    analysis = dict(raw.get("analysis", {})) if isinstance(raw.get("analysis", {}),
+                                                           Mapping) else {}
+    for k in analysis:
+        if k not in _ANALYSIS_KEYS:
+            errors.append(f"analysis.{k}: unknown key; allowed: {', '.join(_ANALYSIS_KEYS)}")
+    m = analysis.get("method", "arrival")
+    if m not in VELOCITY_METHODS:
+        errors.append(f"analysis.method: must be one of {', '.join(VELOCITY_METHODS)}, got {m!r}")
+    for k in ("start_depth", "end_depth", "t_start", "t_end"):
+        if k in analysis and not _is_number(analysis[k]):
+            errors.append(f"analysis.{k}: expected a number, got {analysis[k]!r}")
+    table = dict(raw.get("table", {})) if isinstance(raw.get("table", {}), Mapping) else {}
+    for k in table:
+        if k not in _TABLE_KEYS:
+            errors.append(f"table.{k}: unknown key; allowed: {', '.join(_TABLE_KEYS)}")
+    if "rows" in table and table["rows"] not in vary:
+        errors.append(f"table.rows: {table['rows']!r} is not a key of [vary]")
+    for k in ("aperture", "width"):
+        if k in table and not (_is_number(table[k]) and table[k] > 0):
+            errors.append(f"table.{k}: expected a number > 0 (m), got {table[k]!r}")
+    if "paper" in table and not isinstance(table["paper"], Mapping):
+        errors.append("table.paper: expected a table label = \"smooth\" | \"D10\" | \"D20\"")
+
+    if errors:
+        raise SweepError(source, errors)
+    sw = Sweep(source, base_path, name, vary, overrides, presets, analysis, table)
+    try:
+        expand_cases(sw)
+    except SweepError as exc:
+        raise SweepError(source, exc.errors) from None
+    return sw
+
+
+# -- cases --------------------------------------------------------------------------------------
+def _label(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, float):
+        return format(v, "g")
+    return str(v)
+
+
+_UNSAFE = re.compile(r"[^A-Za-z0-9._+\-]")
+
+
+def _safe(s: str) -> str:
+    return _UNSAFE.sub("-", s)
+
+
+def _short_names(keys: Sequence[str]) -> dict[str, str]:
+    last = [k.rsplit(".", 1)[-1] for k in keys]
+    return {k: (s if last.count(s) == 1 else k) for k, s in zip(keys, last, strict=True)}
+
+
+def case_name(values: Mapping[str, Any]) -> str:
+    """Folder name of a case: ``<short>=<label>`` joined by ``_``, in the given key order.
+
+    Parameters
+    ----------
+    values : mapping
+        Varied key -> value.
+
+    Returns
+    -------
+    str
+        E.g. ``Q=4e-06_roughness=smooth``; characters other than letters, digits and
+        ``. _ + -`` are replaced by ``-``.
+    """
+    short = _short_names(list(values))
+    return "_".join(f"{_safe(short[k])}={_safe(_label(v))}" for k, v in values.items())
+
+
+def _preset(sw: Sweep, key: str, label: str) -> dict[str, Any] | None:
+    short = key.rsplit(".", 1)[-1]
+    for g in (key, short):
+        if g in sw.presets and label in sw.presets[g]:
+            return sw.presets[g][label]
+    return None
+
+
+def expand_cases(sw: Sweep) -> list[Case]:
+    """The Cartesian product of the varied values, first key outermost.
+
+    Overrides of a case: the sweep's ``[overrides]``, then per varied key in order either the
+    preset of a string value, or the key itself (plus the preset of a non-string value).
+
+    Parameters
+    ----------
+    sw : Sweep
+
+    Returns
+    -------
+    list of Case
+    """
+    keys = list(sw.vary)
+    out: list[Case] = []
+    seen: dict[str, Case] = {}
+    for combo in itertools.product(*(sw.vary[k] for k in keys)):
+        values = dict(zip(keys, combo, strict=True))
+        labels = {k: _label(v) for k, v in values.items()}
+        over = dict(sw.overrides)
+        for k, v in values.items():
+            pre = _preset(sw, k, labels[k])
+            if isinstance(v, str) and pre is not None:
+                over.update(pre)
+            else:
+                over[k] = v
+                if pre is not None:
+                    over.update(pre)
+        name = case_name(values)
+        if name in seen:
+            raise SweepError(sw.source, [f"cases {seen[name].values} and {values} get the same "
+                                         f"folder name {name!r}"])
+        case = Case(name, values, labels, over, sw.base)
+        seen[name] = case
+        out.append(case)
+    return out
+
+
+# -- running ------------------------------------------------------------------------------------
+Runner = Callable[[Case, Path, "int | None"], None]
+Validator = Callable[[Case], None]
+
+
+def scene_validator(case: Case) -> None:
+    """Load the base scene with the case's overrides; raises SceneError if invalid."""
+    from .scene import load_scene
+
+    load_scene(case.base).with_overrides(case.overrides)
+
+
+def scene_runner(case: Case, out_dir: Path, threads: int | None = None) -> None:
+    """Run one case as ``pysph-frac run --resume --out out_dir`` would.
+
+    Continues from the latest checkpoint in `out_dir` if there is one (refusing a checkpoint
+    of a different scene), builds the scene's reporters (checkpoints, VTU frames, summary,
+    the front tracker of an ``[analysis]`` section) into `out_dir` and runs to the scene's
+    end. Log lines of the run also go to ``out_dir/run.log``.
+
+    Parameters
+    ----------
+    case : Case
+    out_dir : Path
+        The case folder.
+    threads : int, optional
+        OpenMP threads (default: the scene's ``run.threads``).
+    """
+    from .io.checkpoint import latest_checkpoint, load_checkpoint
+    from .scene import load_scene, scene_differences
+
+    scene = load_scene(case.base).with_overrides({**case.overrides, "output.dir": str(out_dir)})
+    out_dir.mkdir(parents=True, exist_ok=True)
+    state = None
+    ck = latest_checkpoint(out_dir)
+    if ck is not None:
+        state = load_checkpoint(ck)
+        diff = scene_differences(state["scene_toml"], scene.resolved_toml())
+        if diff:
+            raise SweepError(case.name, [f"cannot resume from {ck}: its scene differs in "
+                                         + "; ".join(diff) + " (delete the case folder to "
+                                         "start it over)"])
+    logger = logging.getLogger("pysph_frac")
+    fh = logging.FileHandler(out_dir / "run.log", encoding="utf-8")
+    fh.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
+    logger.addHandler(fh)
+    old_level = logger.level
+    if logger.getEffectiveLevel() > logging.INFO:
+        logger.setLevel(logging.INFO)
+    try:
+        sim, _ = scene.build(out_dir=out_dir, threads=threads)
+        if state is not None:
+            sim.set_state(state)
+            log.info("case %s: resumed from %s at step %d, t = %.6g s", case.name, ck.name,
+                     sim.step, sim.time)
+        kw = scene.run_kwargs(sim)
+        if kw["n_steps"] == 0 or (kw["t_end"] is not None
+                                  and sim.time >= kw["t_end"] * (1 - 1e-12)):
+            log.info("case %s: already complete (t = %.6g s)", case.name, sim.time)
+        else:
+            sim.run(**kw)
+    finally:
+        logger.removeHandler(fh)
+        fh.close()
+        logger.setLevel(old_level)
+
+
+def _case_geometry(case_dir: Path) -> dict[str, float]:
+    """Aperture, width, length, inclination of a case from its scene_resolved.toml."""
+    p = case_dir / "scene_resolved.toml"
+    try:
+        fr = tomllib.loads(p.read_text(encoding="utf-8")).get("fracture", {})
+    except (OSError, tomllib.TOMLDecodeError):
+        return {}
+    out = {}
+    for k in ("aperture", "width", "length", "inclination", "g"):
+        if _is_number(fr.get(k)):
+            out[k] = float(fr[k])
+    return out
+
+
+def _json_clean(x: Any) -> Any:
+    """NaN/inf -> None, recursively (strict JSON)."""
+    if isinstance(x, float | np.floating):
+        return float(x) if math.isfinite(x) else None
+    if isinstance(x, np.ndarray):
+        return [_json_clean(v) for v in x.tolist()]
+    if isinstance(x, Mapping):
+        return {str(k): _json_clean(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_json_clean(v) for v in x]
+    return x
+
+
+def case_front(sw: Sweep, case_dir: Path) -> dict[str, Any] | None:
+    """Front velocities (Eq 24) and statistics (Eq 25) of a case from its ``front.csv``.
+
+    Parameters
+    ----------
+    sw : Sweep
+        Its ``analysis`` settings choose the method and window; ``end_depth`` defaults to the
+        case's fracture length.
+    case_dir : Path
+
+    Returns
+    -------
+    dict or None
+        ``method, start_depth, end_depth, t_start, t_end, v_sec, v_mean, v_std, n,
+        t_last``; None if there is no ``front.csv``.
+    """
+    path = case_dir / FRONT_CSV
+    if not path.exists():
+        return None
+    t, z = load_front_csv(path)
+    an = sw.analysis
+    geo = _case_geometry(case_dir)
+    end = an.get("end_depth", geo.get("length"))
+    meta_p = case_dir / FRONT_META
+    if end is None and meta_p.exists():
+        end = json.loads(meta_p.read_text(encoding="utf-8")).get("max_depth_m")
+    method = an.get("method", "arrival")
+    res: dict[str, Any] = {"method": method, "start_depth": float(an.get("start_depth", 0.0)),
+                           "end_depth": None if end is None else float(end),
+                           "t_start": an.get("t_start"), "t_end": an.get("t_end"),
+                           "t_last": float(t[-1]) if len(t) else None, "samples": len(t)}
+    if len(t) == 0:
+        res.update(v_sec=[], v_mean=math.nan, v_std=math.nan, n=0)
+        return res
+    v = section_velocities(t, z, an.get("t_start"), an.get("t_end"), method,
+                           start_depth=res["start_depth"], end_depth=res["end_depth"],
+                           dry_as_zero=bool(an.get("dry_as_zero", True)))
+    st = front_statistics(v)
+    res.update(v_sec=v.tolist(), v_mean=st.mean, v_std=st.std, n=st.n)
+    return res
+
+
+def _write_manifest(sw: Sweep, out: Path, cases: Sequence[Case]) -> None:
+    write_json_atomic(out / MANIFEST, _json_clean({
+        "sweep": sw.source, "name": sw.name, "base": str(sw.base),
+        "vary": sw.vary, "row_key": sw.row_key, "column_keys": sw.column_keys,
+        "analysis": sw.analysis, "table": sw.table,
+        "cases": [{"name": c.name, "values": c.values, "labels": c.labels,
+                   "overrides": c.overrides} for c in cases],
+    }))
+
+
+def case_status(out: Path, case: Case) -> str:
+    """``"done"`` (done.json), ``"partial"`` (checkpoint, no done.json) or ``"new"``."""
+    d = out / case.name
+    if (d / DONE).exists():
+        return "done"
+    if any(d.glob("checkpoint_*.h5")):
+        return "partial"
+    return "new"
+
+
+def run_sweep(sw: Sweep, out: str | os.PathLike[str], threads: int | None = None, *,
+              dry_run: bool = False, report_only: bool = False, runner: Runner | None = None,
+              validate: Validator | None = None,
+              echo: Callable[[str], None] | None = None) -> dict[str, str]:
+    """Run every case of a sweep that is not done yet, then assemble the tables.
+
+    Parameters
+    ----------
+    sw : Sweep
+    out : path
+        The sweep folder; case ``c`` runs in ``out/c.name``.
+    threads : int, optional
+        OpenMP threads per case.
+    dry_run : bool
+        Validate every case and print the plan (name, status, overrides); write nothing.
+    report_only : bool
+        Run nothing; assemble the tables from the cases that are done.
+    runner : callable, optional
+        ``runner(case, case_dir, threads)``; default :func:`scene_runner`. It must leave the
+        case complete when it returns (an exception marks the case failed).
+    validate : callable, optional
+        ``validate(case)``, raising on an invalid case; default :func:`scene_validator`.
+        All cases are validated before the first one runs.
+    echo : callable, optional
+        Receives one line per case (default: the module logger at INFO).
+
+    Returns
+    -------
+    dict
+        Case name -> ``"done"`` (skipped), ``"ran"``, ``"failed"``, or in a dry run / report
+        the current status (``"done"``, ``"partial"``, ``"new"``).
+
+    Notes
+    -----
+    A finished case gets ``done.json`` (written atomically) with its values, overrides,
+    simulated end time and front statistics (:func:`case_front`).
+    """
+    out = Path(out)
+    runner = scene_runner if runner is None else runner
+    validate = scene_validator if validate is None else validate
+    say = echo if echo is not None else log.info
+    cases = sw.cases
+    status: dict[str, str] = {}
+    if report_only:
+        for c in cases:
+            status[c.name] = case_status(out, c)
+        if out.exists():
+            assemble_tables(sw, out)
+        return status
+    errs = []
+    for c in cases:
+        try:
+            validate(c)
+        except Exception as exc:  # SceneError, ParameterError, OSError: all reported at once
+            errs.append(f"case {c.name}: {exc}")
+    if errs:
+        raise SweepError(sw.source, errs)
+    if dry_run:
+        for i, c in enumerate(cases, 1):
+            st = case_status(out, c)
+            status[c.name] = st
+            over = ", ".join(f"{k} = {v!r}" for k, v in c.overrides.items())
+            say(f"[{i}/{len(cases)}] {c.name}: {st}; {over}")
+        say(f"{len(cases)} case(s) in {out} (dry run: nothing run or written)")
+        return status
+    out.mkdir(parents=True, exist_ok=True)
+    _write_manifest(sw, out, cases)
+    for i, c in enumerate(cases, 1):
+        d = out / c.name
+        if (d / DONE).exists():
+            status[c.name] = "done"
+            say(f"[{i}/{len(cases)}] {c.name}: done, skipped")
+            continue
+        say(f"[{i}/{len(cases)}] {c.name}: running"
+            + (" (resuming)" if case_status(out, c) == "partial" else ""))
+        d.mkdir(parents=True, exist_ok=True)
+        t0 = time.perf_counter()
+        try:
+            runner(c, d, threads)
+        except KeyboardInterrupt:
+            raise
+        except Exception as exc:
+            log.error("case %s failed: %s: %s", c.name, type(exc).__name__, exc)
+            status[c.name] = "failed"
+            continue
+        front = case_front(sw, d)
+        if front is None:
+            log.warning("case %s: no %s (does the base scene have an [analysis] section?)",
+                        c.name, FRONT_CSV)
+        write_json_atomic(d / DONE, _json_clean({
+            "case": c.name, "values": c.values, "labels": c.labels, "overrides": c.overrides,
+            "front": front, "wall_time_s": time.perf_counter() - t0,
+            "finished_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        }))
+        status[c.name] = "ran"
+        if front is not None:
+            say(f"[{i}/{len(cases)}] {c.name}: v_mean = {front['v_mean']:.4g} m/s, "
+                f"sigma_v = {front['v_std']:.3g} m/s ({front['n']} sections)")
+    assemble_tables(sw, out)
+    return status
+
+
+# -- results and tables -------------------------------------------------------------------------
+@dataclass
+class CaseResult:
+    """Front statistics of one finished case."""
+
+    case: Case
+    v_mean: float
+    v_std: float
+    n: int
+    v_sec: list[float]
+    geometry: dict[str, float]
+
+
+def collect_results(sw: Sweep, out: str | os.PathLike[str], *,
+                    include_partial: bool = False) -> list[CaseResult]:
+    """Front statistics of the finished cases (recomputed from ``front.csv`` if present).
+
+    Recomputing means a change of the sweep's ``[analysis]`` settings takes effect in
+    ``--report-only`` without running anything again; a case without ``front.csv`` uses the
+    statistics stored in its ``done.json``.
+
+    Parameters
+    ----------
+    sw : Sweep
+    out : path
+        The sweep folder.
+    include_partial : bool
+        Also cases without ``done.json`` that have a ``front.csv`` (an unfinished run).
+
+    Returns
+    -------
+    list of CaseResult
+    """
+    out = Path(out)
+    res = []
+    for c in sw.cases:
+        d = out / c.name
+        done = d / DONE
+        if not done.exists() and not (include_partial and (d / FRONT_CSV).exists()):
+            continue
+        front = case_front(sw, d)
+        if front is None and done.exists():
+            front = json.loads(done.read_text(encoding="utf-8")).get("front")
+        if front is None:
+            continue
+        f = {k: (math.nan if front.get(k) is None else front[k]) for k in ("v_mean", "v_std")}
+        res.append(CaseResult(c, float(f["v_mean"]), float(f["v_std"]), int(front.get("n", 0)),
+                              [math.nan if v is None else float(v)
+                               for v in front.get("v_sec", [])],
+                              _case_geometry(d)))
+    return res
+
+
+def paper_column(label: str, mapping: Mapping[str, str] | None = None) -> str | None:
+    """The paper's column ("smooth", "D10", "D20") for a sweep column label, or None.
+
+    Parameters
+    ----------
+    label : str
+        Column label (the roughness label, e.g. "smooth", "D10", "rough_D20").
+    mapping : mapping, optional
+        Explicit label -> paper column (the sweep's ``table.paper``).
+    """
+    if mapping and label in mapping:
+        return str(mapping[label])
+    return _PAPER_ALIASES.get(label.lower())
+
+
+def _paper_row(Q: float, tol: float = 0.02) -> int | None:
+    Qs = PAPER_TABLE1["Q"]
+    best = min(range(len(Qs)), key=lambda i: abs(Q / Qs[i] - 1.0))
+    return best if abs(Q / Qs[best] - 1.0) <= tol else None
+
+
+def _col_label(case: Case, keys: Sequence[str]) -> str:
+    if not keys:
+        return "sim"
+    if len(keys) == 1:
+        return case.labels[keys[0]]
+    short = _short_names(list(keys))
+    return ",".join(f"{short[k]}={case.labels[k]}" for k in keys)
+
+
+def _fmt(x: float | None, digits: int = 3) -> str:
+    if x is None or not math.isfinite(x):
+        return "–"
+    return f"{x:.{digits}g}"
+
+
+def assemble_tables(sw: Sweep, out: str | os.PathLike[str], *,
+                    results: Sequence[CaseResult] | None = None) -> dict[str, Path]:
+    r"""Write Tables 1 and 2 of the paper for the sweep, beside the paper's values.
+
+    * ``table1.csv``: ``Q_m3_per_s``, then per column ``c``: ``c_v_mean``, ``c_sd`` (m/s,
+      Eq 25), ``c_n`` (sections), and ``paper_c_v_mean``, ``paper_c_sd`` where the column
+      maps to one of the paper's (:func:`paper_column`; rows matched by Q within 2 %).
+    * ``table1.md``: the same as Markdown, cells "sim (paper)".
+    * ``table2.csv``/``table2.md``: ``Q``, :math:`q = Q/(bd)` (Eq 26) and
+      :math:`v^* = \bar v/b` (Eq 27) per column, with the paper's v*; the power-law fits
+      :math:`v^* = C q^p` per column (sim and paper) at the end of the Markdown.
+    * ``fits.json``: those fits, the paper's stated exponents and the Nicholl & Glass fit.
+
+    b and d come from the sweep's ``[table]`` (``aperture``, ``width``), else from the cases'
+    ``fracture`` section, else the paper's 2 mm and 0.1 m.
+
+    Parameters
+    ----------
+    sw : Sweep
+    out : path
+        The sweep folder.
+    results : sequence of CaseResult, optional
+        Default: :func:`collect_results`.
+
+    Returns
+    -------
+    dict
+        Name -> path of each file written.
+    """
+    out = Path(out)
+    results = collect_results(sw, out) if results is None else list(results)
+    rk, ck = sw.row_key, sw.column_keys
+    mapping = sw.table.get("paper")
+    rows: list[float] = sorted({float(r.case.values[rk]) for r in results}) if rk else []
+    cols: list[str] = []
+    for c in sw.cases:
+        lab = _col_label(c, ck)
+        if lab not in cols:
+            cols.append(lab)
+    cell: dict[tuple[float, str], CaseResult] = {}
+    for r in results:
+        if rk is None:
+            continue
+        cell[(float(r.case.values[rk]), _col_label(r.case, ck))] = r
+
+    def geo(key: str, tkey: str, default: float) -> float:
+        if tkey in sw.table:
+            return float(sw.table[tkey])
+        vals = [r.geometry[key] for r in results if key in r.geometry]
+        return float(vals[0]) if vals else default
+
+    b = geo("aperture", "aperture", PAPER_SETUP["aperture_m"])
+    d = geo("width", "width", PAPER_SETUP["width_m"])
+
+    def paper1(Q: float, col: str, what: str) -> float:
+        pc = paper_column(col, mapping)
+        i = _paper_row(Q)
+        if pc is None or i is None:
+            return math.nan
+        return float(PAPER_TABLE1[pc][what][i])
+
+    def paper2(Q: float, col: str) -> float:
+        pc = paper_column(col, mapping)
+        i = _paper_row(Q)
+        if pc is None or i is None:
+            return math.nan
+        return float(PAPER_TABLE2[pc][i])
+
+    def sim(Q: float, col: str, what: str) -> float:
+        r = cell.get((Q, col))
+        return math.nan if r is None else float(getattr(r, what))
+
+    written: dict[str, Path] = {}
+    # Table 1
+    hdr = ["Q_m3_per_s"]
+    for c in cols:
+        hdr += [f"{c}_v_mean", f"{c}_sd", f"{c}_n", f"paper_{c}_v_mean", f"paper_{c}_sd"]
+    lines = []
+    for Q in rows:
+        line: list[Any] = [Q]
+        for c in cols:
+            r = cell.get((Q, c))
+            line += [sim(Q, c, "v_mean"), sim(Q, c, "v_std"), "" if r is None else r.n,
+                     paper1(Q, c, "v_mean"), paper1(Q, c, "sd")]
+        lines.append(line)
+    written["table1.csv"] = _write_csv(out / "table1.csv", hdr, lines)
+    md = ["| Q (m³/s) | " + " | ".join(f"{c} v̄ (m/s) | {c} σ_v (m/s)" for c in cols) + " |",
+          "|---|" + "---|---|" * len(cols)]
+    for Q in rows:
+        cells = [f"{Q:g}"]
+        for c in cols:
+            cells.append(f"{_fmt(sim(Q, c, 'v_mean'))} ({_fmt(paper1(Q, c, 'v_mean'))})")
+            cells.append(f"{_fmt(sim(Q, c, 'v_std'))} ({_fmt(paper1(Q, c, 'sd'))})")
+        md.append("| " + " | ".join(cells) + " |")
+    md += ["", f"Simulated (paper, Table 1 of Shigorina et al. 2019). v̄: mean over the "
+           f"sections of the front velocity v_sec (Eq 24, method "
+           f"\"{sw.analysis.get('method', 'arrival')}\"); σ_v: its standard deviation "
+           "over the sections (m/s)."]
+    written["table1.md"] = _write_text(out / "table1.md", "\n".join(md) + "\n")
+
+    # Table 2
+    hdr2 = ["Q_m3_per_s", "q_m_per_s"]
+    for c in cols:
+        hdr2 += [f"{c}_vstar", f"paper_{c}_vstar"]
+    lines2, md2 = [], ["| Q (m³/s) | q (m/s) | " + " | ".join(f"{c} v* (1/s)" for c in cols)
+                       + " |", "|---|---|" + "---|" * len(cols)]
+    for Q in rows:
+        q = Q / (b * d)
+        line = [Q, q]
+        cells = [f"{Q:g}", f"{q:.3g}"]
+        for c in cols:
+            vs = sim(Q, c, "v_mean") / b
+            line += [vs, paper2(Q, c)]
+            cells.append(f"{_fmt(vs)} ({_fmt(paper2(Q, c))})")
+        lines2.append(line)
+        md2.append("| " + " | ".join(cells) + " |")
+    written["table2.csv"] = _write_csv(out / "table2.csv", hdr2, lines2)
+
+    fits: dict[str, Any] = {"aperture_m": b, "width_m": d, "columns": {},
+                            "paper_stated_p": PAPER_POWER_LAW}
+    md2 += ["", "Power law v* = C q^p (log-log least squares):", "",
+            "| column | p | C (1/s at q = 1 m/s) | R² | paper p (fit of Table 2) |",
+            "|---|---|---|---|---|"]
+    for c in cols:
+        qs = np.array([Q / (b * d) for Q in rows])
+        vs = np.array([sim(Q, c, "v_mean") / b for Q in rows])
+        fit = power_law_fit(qs, vs) if len(rows) else power_law_fit([], [])
+        pc = paper_column(c, mapping)
+        pfit = power_law_fit(PAPER_TABLE2["q"], PAPER_TABLE2[pc]) if pc else None
+        fits["columns"][c] = {"sim": fit._asdict(), "paper_column": pc,
+                              "paper_fit": None if pfit is None else pfit._asdict()}
+        md2.append(f"| {c} | {_fmt(fit.p)} | {_fmt(fit.prefactor)} | {_fmt(fit.r2, 4)} | "
+                   f"{_fmt(pfit.p) if pfit else '–'} |")
+    ng = power_law_fit(NICHOLL_GLASS_2005["q"], NICHOLL_GLASS_2005["vf_star"])
+    fits["nicholl_glass_2005"] = ng._asdict()
+    md2 += ["", f"Paper: p = {PAPER_POWER_LAW['simulation'][0]}–"
+            f"{PAPER_POWER_LAW['simulation'][1]} (simulations, stated), "
+            f"{PAPER_POWER_LAW['experiment']} (Nicholl & Glass 2005; fit of their Table 2 "
+            f"points: {ng.p:.3g}). q = Q/(b d) with b = {b:g} m, d = {d:g} m; "
+            "v* = v̄/b; cells \"sim (paper)\"."]
+    written["table2.md"] = _write_text(out / "table2.md", "\n".join(md2) + "\n")
+    write_json_atomic(out / "fits.json", _json_clean(fits))
+    written["fits.json"] = out / "fits.json"
+    return written
+
+
+def _write_csv(path: Path, header: Sequence[str], rows: Sequence[Sequence[Any]]) -> Path:
+    with atomic_write(path, "w") as f:
+        w = csv.writer(f, lineterminator="\n")
+        w.writerow(header)
+        for r in rows:
+            w.writerow(["" if (isinstance(v, float) and not math.isfinite(v)) else
+                        (repr(v) if isinstance(v, float) else v) for v in r])
+    return path
+
+
+def _write_text(path: Path, text: str) -> Path:
+    with atomic_write(path, "w") as f:
+        f.write(text)
+    return path

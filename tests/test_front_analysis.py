@@ -1,0 +1,318 @@
+"""Front tracking (Eqs 24-25), stability and normalisation (Eqs 22-27), fingertips (Eqs 35-36).
+
+Analytic answers: synthetic fronts advancing at known speeds, the paper's K_s and Q_crit,
+power laws with known exponents, and the limits of the tip-length model.
+"""
+
+from __future__ import annotations
+
+import math
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from pysph_frac.analysis.fingers import fingertips, fluid_clusters, tip_length_eq35, \
+    tip_length_model
+from pysph_frac.analysis.front import (
+    FrontTracker,
+    critical_flux,
+    front_depths,
+    front_statistics,
+    is_stable,
+    load_front_csv,
+    normalised_velocity,
+    power_law_fit,
+    saturated_conductivity,
+    scaled_velocity,
+    section_velocities,
+    specific_discharge,
+)
+
+# the paper's set-up (physics.md §9)
+B, D, L = 2e-3, 0.1, 0.3
+RHO, G, MU = 1000.0, 9.81, 1.296e-3
+
+
+def synthetic_front(v, t, z0=0.0, noise=0.0, L=L, seed=0):
+    """depth_i(t) = min(z0 + v_i t, L) (+ noise): a front stopping at the outlet."""
+    rng = np.random.default_rng(seed)
+    z = z0 + np.outer(t, v)
+    z += noise * rng.standard_normal(z.shape)
+    return np.minimum(z, L)
+
+
+# -- Eqs 24-25 ----------------------------------------------------------------------------------
+@pytest.mark.parametrize("method", ["arrival", "increments", "lsq"])
+def test_constant_velocities_recovered_exactly(method):
+    v = np.linspace(0.1, 0.4, 20)
+    t = np.arange(0.0, 1.0, 0.005)
+    z = synthetic_front(v, t)
+    got = section_velocities(t, z, method=method, end_depth=L)
+    np.testing.assert_allclose(got, v, rtol=1e-9)
+    st = front_statistics(got)
+    assert st.n == 20
+    assert st.mean == pytest.approx(v.mean(), rel=1e-9)
+    assert st.std == pytest.approx(np.sqrt(np.mean((v - v.mean()) ** 2)), rel=1e-9)
+
+
+def test_without_end_depth_the_outlet_plateau_biases_the_paper_average():
+    """The front sits at the outlet after t = L/v: averaging to the end of the run halves v."""
+    v = np.full(20, 0.3)
+    t = np.linspace(0.0, 2.0, 401)  # reaches L at 1 s, then a 1 s plateau
+    z = synthetic_front(v, t)
+    np.testing.assert_allclose(section_velocities(t, z, method="arrival"), 0.15, rtol=1e-9)
+    np.testing.assert_allclose(section_velocities(t, z, method="arrival", end_depth=L), 0.3,
+                               rtol=1e-9)
+
+
+@pytest.mark.parametrize("method,tol", [("arrival", 0.02), ("lsq", 0.01)])
+def test_noisy_fronts(method, tol):
+    rng = np.random.default_rng(3)
+    v = rng.uniform(0.2, 0.6, 20)
+    t = np.arange(0.0, 0.6, 0.002)
+    z = synthetic_front(v, t, noise=5e-4, seed=1)  # 0.5 mm noise ~ 2.5 dx
+    got = section_velocities(t, z, method=method, end_depth=L, start_depth=0.01)
+    np.testing.assert_allclose(got, v, rtol=tol)
+    st = front_statistics(got)
+    assert st.mean == pytest.approx(v.mean(), rel=tol)
+    assert st.std == pytest.approx(v.std(), abs=tol * v.mean())
+
+
+def test_literal_increments_suffer_from_a_receding_droplet():
+    """A droplet drifting out of the strip makes z jump back; the running max ignores it."""
+    t = np.arange(0.0, 1.0, 0.01)
+    z = 0.2 * t
+    z[50:] -= 0.03  # the deepest droplet left the strip at t = 0.5 s
+    z = z[:, None]
+    arr = section_velocities(t, z, method="arrival")[0]
+    inc = section_velocities(t, z, method="increments")[0]
+    # running max: stalls 0.15 s until the film catches up, then 0.2 m/s again
+    assert arr == pytest.approx(0.198 / 0.99, rel=1e-9)
+    assert inc < 0.17
+
+
+def test_stalling_and_dry_sections():
+    t = np.arange(0.0, 1.0, 0.01)
+    z = np.empty((len(t), 3))
+    z[:, 0] = 0.25 * t                   # steady
+    z[:, 1] = np.minimum(0.25 * t, 0.02)  # stalls at 2 cm after 0.08 s
+    z[:, 2] = np.nan                      # never wetted
+    for m in ("arrival", "increments", "lsq"):
+        v = section_velocities(t, z, method=m)
+        assert v[0] == pytest.approx(0.25, rel=1e-9)
+        assert abs(v[1]) < 0.03, m
+        assert v[2] == 0.0
+    v = section_velocities(t, z, method="arrival", dry_as_zero=False)
+    assert math.isnan(v[2])
+    st = front_statistics(v)
+    assert st.n == 2 and st.mean == pytest.approx((0.25 + v[1]) / 2)
+    # a start depth never reached counts as dry
+    assert section_velocities(t, z, start_depth=0.05)[1] == 0.0
+
+
+def test_time_window_and_validation():
+    t = np.arange(0.0, 1.0, 0.01)
+    z = np.where(t < 0.5, 0.1 * t, 0.05 + 0.3 * (t - 0.5))[:, None]
+    assert section_velocities(t, z, t_start=0.5)[0] == pytest.approx(0.3, rel=1e-9)
+    assert section_velocities(t, z, t_end=0.45)[0] == pytest.approx(0.1, rel=1e-9)
+    with pytest.raises(ValueError, match="method"):
+        section_velocities(t, z, method="bogus")
+    with pytest.raises(ValueError, match="increasing"):
+        section_velocities(t[::-1], z)
+    with pytest.raises(ValueError, match="end_depth"):
+        section_velocities(t, z, start_depth=0.1, end_depth=0.05)
+    assert front_statistics([np.nan, np.nan]).n == 0
+
+
+# -- Eqs 22, 23, 26, 27 ---------------------------------------------------------------------
+def test_paper_conductivity_and_critical_flux():
+    ks = saturated_conductivity(B, RHO, G, MU)
+    assert ks == pytest.approx(2.52, abs=0.005)
+    assert ks == pytest.approx(RHO * G * B**2 / (12 * MU), rel=1e-12)
+    qc = critical_flux(B, D, RHO, G, MU, phi=0.0)
+    assert qc == pytest.approx(5.05e-4, rel=5e-3)
+    assert critical_flux(B, D, RHO, G, MU, phi=math.radians(60)) == pytest.approx(qc / 2)
+    q = specific_discharge(qc, B, D)
+    assert q == pytest.approx(ks, rel=1e-12)
+    assert is_stable(q, ks) and not is_stable(0.99 * q, ks)
+    assert is_stable(0.6 * ks, ks, phi=math.radians(60))
+    np.testing.assert_array_equal(is_stable(np.array([1.0, 3.0]), ks), [False, True])
+    # Table 2 of the paper: q = 0.02 m/s at Q = 4e-6, v* = 76 1/s from v = 0.15 m/s
+    assert specific_discharge(4e-6, B, D) == pytest.approx(0.02)
+    assert normalised_velocity(0.15, B) == pytest.approx(75.0)
+    np.testing.assert_allclose(normalised_velocity(np.array([0.15, 2.53]), B), [75, 1265])
+    assert scaled_velocity(ks / 2, ks) == pytest.approx(0.5)
+
+
+@pytest.mark.parametrize("p", [0.48, 0.5, 0.55])
+def test_power_law_fit(p):
+    q = np.geomspace(0.02, 4.0, 9)
+    fit = power_law_fit(q, 600.0 * q**p)
+    assert fit.p == pytest.approx(p, abs=1e-12)
+    assert fit.prefactor == pytest.approx(600.0, rel=1e-10)
+    assert fit.r2 == pytest.approx(1.0)
+    noisy = 600.0 * q**p * np.exp(0.05 * np.random.default_rng(0).standard_normal(9))
+    f2 = power_law_fit(q, noisy)
+    assert f2.p == pytest.approx(p, abs=0.05) and 0.95 < f2.r2 < 1.0
+    assert math.isnan(power_law_fit([1.0], [2.0]).p)
+    # non-positive and NaN points are left out
+    assert power_law_fit([*q, 0.0, 1.0], [*(600.0 * q**p), 5.0, np.nan]).p == pytest.approx(p)
+
+
+# -- FrontTracker ---------------------------------------------------------------------------
+def fake_sim(x, phase, time=0.0, step=0):
+    return SimpleNamespace(particles=SimpleNamespace(x=np.asarray(x, float),
+                                                     phase=np.asarray(phase, np.int8)),
+                           time=time, step=step)
+
+
+def test_front_depths_strips_periodic_wrap_and_filters():
+    # width 0.1 m, 4 strips of 2.5 cm; inlet at z = 0, flow towards -z
+    x = np.array([[0.01, 0, -0.05], [0.02, 0, -0.07], [0.03, 0, -0.01],
+                  [0.11, 0, -0.02],   # wraps to x = 0.01: strip 0, shallower than 0.07
+                  [-0.01, 0, -0.09],  # wraps to x = 0.09: strip 3
+                  [0.06, 0, 0.004]])  # above the inlet (piston zone): depth < 0
+    d = front_depths(x, n_sections=4, width=0.1, z_inlet=0.0)
+    np.testing.assert_allclose(d[[0, 1, 3]], [0.07, 0.01, 0.09])
+    assert math.isnan(d[2])
+    d = front_depths(x, n_sections=4, width=0.1, z_inlet=0.0, min_depth=0.02)
+    assert math.isnan(d[1])
+    d = front_depths(x, n_sections=4, width=0.1, z_inlet=0.0, periodic=False)
+    assert math.isnan(d[3])
+    # flow towards +z from an inlet at z = -1
+    d = front_depths([[0.01, 0.0, -0.8]], n_sections=1, width=0.1, z_inlet=-1.0, flow_sign=1)
+    np.testing.assert_allclose(d, [0.2])
+
+
+def test_front_tracker_csv_and_restart(tmp_path):
+    n = 5
+    xs = (np.arange(n) + 0.5) * 0.02  # one column of particles per strip
+
+    def state_at(t):
+        z = -0.1 * t * (1 + np.arange(n))  # strip i advances at 0.1 (i + 1) m/s
+        x = np.column_stack([xs, np.zeros(n), z])
+        x = np.vstack([x, [[0.05, 0.0, -1.0]]])  # a solid particle, deep: ignored
+        return x, np.array([0] * n + [1])
+
+    def drive(tr, sim, t_stop, dt=0.01):
+        tr.start(sim, t_stop, None)
+        while sim.time < t_stop - 1e-12:
+            sim.step += 1
+            sim.time = round(sim.step * dt, 12)
+            sim.particles.x, sim.particles.phase = state_at(sim.time)
+            tr.after_step(sim)
+        tr.finish(sim)
+
+    x, ph = state_at(0.0)
+    sim = fake_sim(x, ph)
+    tr = FrontTracker(tmp_path, every_time=0.05, n_sections=n, x0=0.0, width=0.1, z_inlet=0.0)
+    drive(tr, sim, 0.3)
+    t, z = load_front_csv(tmp_path / "front.csv")
+    np.testing.assert_allclose(t, np.arange(7) * 0.05, atol=1e-12)
+    np.testing.assert_allclose(z, np.outer(t, 0.1 * (1 + np.arange(n))), atol=1e-12)
+    assert (tmp_path / "front.csv").read_text().splitlines()[0] == \
+        "time_s,depth_0,depth_1,depth_2,depth_3,depth_4"
+    assert (tmp_path / "front.json").exists()
+    np.testing.assert_allclose(section_velocities(t, z), 0.1 * (1 + np.arange(n)), rtol=1e-9)
+
+    # checkpoint at t = 0.15 s (4 rows), then the run went on to 0.3 s and was killed
+    ref_t, ref_z = t.copy(), z.copy()
+    tr2 = FrontTracker(tmp_path / "b", every_time=0.05, n_sections=n, width=0.1, z_inlet=0.0)
+    x, ph = state_at(0.0)
+    sim2 = fake_sim(x, ph)
+    drive(tr2, sim2, 0.15)
+    st, t_ck, step_ck = tr2.state(), sim2.time, sim2.step
+    assert st["rows"] == 4 and all(isinstance(v, int | float) for v in st.values())
+    drive(tr2, sim2, 0.3)  # rows after the checkpoint, to be dropped on restart
+    tr3 = FrontTracker(tmp_path / "b", every_time=0.05, n_sections=n, width=0.1, z_inlet=0.0)
+    tr3.restore(st)
+    x, ph = state_at(t_ck)
+    sim3 = fake_sim(x, ph, time=t_ck, step=step_ck)
+    tr3.start(sim3, 0.3, None)
+    t3, _ = load_front_csv(tmp_path / "b" / "front.csv")
+    np.testing.assert_allclose(t3, ref_t[:4], atol=1e-12)  # truncated at the checkpoint
+    tr3.start = lambda *a: None  # already started
+    drive(tr3, sim3, 0.3)
+    t3, z3 = load_front_csv(tmp_path / "b" / "front.csv")
+    np.testing.assert_allclose(t3, ref_t, atol=1e-12)
+    np.testing.assert_allclose(z3, ref_z, atol=1e-12)
+
+    # a fresh tracker (nothing restored) starts a new file
+    tr4 = FrontTracker(tmp_path / "b", every_time=0.05, n_sections=n, width=0.1, z_inlet=0.0)
+    x, ph = state_at(0.0)
+    tr4.start(fake_sim(x, ph), 0.3, None)
+    assert len(load_front_csv(tmp_path / "b" / "front.csv")[0]) == 1
+
+
+def test_front_tracker_select_and_errors(tmp_path):
+    x = np.array([[0.01, 0, -0.05], [0.01, 0, -0.08]])
+    sim = fake_sim(x, [0, 0])
+    tr = FrontTracker(tmp_path, every_steps=1, n_sections=1, width=0.1, z_inlet=0.0,
+                      select=lambda s: s.particles.x[:, 2] > -0.06)
+    assert tr.depths(sim)[0] == pytest.approx(0.05)
+    with pytest.raises(ValueError, match="every_time"):
+        FrontTracker(tmp_path, width=0.1, z_inlet=0.0)
+    with pytest.raises(ValueError, match="flow_sign"):
+        FrontTracker(tmp_path, 0.1, width=0.1, z_inlet=0.0, flow_sign=0)
+
+
+# -- fingertips (Eqs 35-36) -----------------------------------------------------------------
+def test_tip_length_model_limits():
+    Lb = 0.01
+    assert tip_length_model(0.0, Lb, eps=0.0) == pytest.approx(Lb)
+    assert tip_length_eq35(0.0, Lb, phi=math.radians(60)) == pytest.approx(2 * Lb)
+    assert tip_length_eq35(0.5, Lb) == pytest.approx(2 * Lb)
+    vh = 1 - np.logspace(-1, -6, 6)
+    L35 = tip_length_eq35(vh, Lb)
+    np.testing.assert_allclose(L35 * (1 - vh), Lb)  # diverges like 1/(1 - v)
+    assert np.all(np.diff(L35) > 0) and L35[-1] > 1e3
+    assert tip_length_eq35(1.0, Lb) == math.inf
+    # Eq 36: the same stagnant limit; diverges like (1 - v)^(eps - 1)
+    assert tip_length_model(0.0, Lb) == pytest.approx(Lb)
+    L36 = tip_length_model(vh, Lb, eps=0.1)
+    np.testing.assert_allclose(L36 * (1 - vh) ** 0.9, Lb)
+    assert np.all(L36 < L35)
+    # explicit heads: (psi_w (1-v)^eps - psi_d) / ((1-v) cos phi)
+    got = tip_length_model(0.3, None, eps=0.1, psi_w=0.02, psi_d=0.005, phi=0.2)
+    assert got == pytest.approx((0.02 * 0.7**0.1 - 0.005) / (0.7 * math.cos(0.2)))
+    assert tip_length_model(0.0, None, psi_w=0.02, psi_d=0.005) == pytest.approx(0.015)
+    with pytest.raises(ValueError):
+        tip_length_model(0.1, None)
+
+
+def _lattice_box(lo, n, dx):
+    axes = [lo[a] + (np.arange(n[a]) + 0.5) * dx for a in range(3)]
+    return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+
+
+def test_fingertips_on_synthetic_fingers():
+    """A finger: a 4 mm tip of width 6 mm on a 1 mm wide tail; and a detached slug."""
+    dx = 2e-4
+    b = 10 * dx
+    tail = _lattice_box((0.020, 0.0, -0.040), (5, 10, 200), dx)   # z in [-0.040, 0)
+    tip = _lattice_box((0.0175, 0.0, -0.044), (30, 10, 20), dx)  # z in [-0.044, -0.040)
+    slug = _lattice_box((0.070, 0.0, -0.120), (25, 10, 40), dx)  # 8 mm long, detached
+    x = np.vstack([tail, tip, slug])
+    v = np.zeros_like(x)
+    v[:, 2] = -0.3
+    v[len(tail):len(tail) + len(tip), 2] = -0.5
+    lab = fluid_clusters(x, 1.5 * dx, periodic_axis=0, period=0.1)
+    assert lab.max() == 1 and np.all(lab[:len(tail) + len(tip)] == 0)
+    f = fingertips(x, v=v, dx=dx, z_inlet=0.0, width=0.1, aperture=b)
+    assert len(f) == 2
+    slug_f, fin = f  # sorted by depth
+    assert slug_f.detached and not fin.detached
+    assert fin.necked
+    assert fin.length == pytest.approx(0.004, abs=2 * dx)
+    assert fin.width == pytest.approx(0.006, rel=0.05)
+    assert fin.velocity == pytest.approx(-(-0.5), rel=1e-9)
+    assert fin.front_depth == pytest.approx(0.044 - 0.5 * dx)
+    assert fin.section == int(0.02 / 0.005)
+    assert slug_f.length == pytest.approx(0.008 - dx, abs=1e-12)  # no neck: whole slug
+    assert slug_f.velocity == pytest.approx(0.3)
+    # periodic across the width: a finger straddling x = 0 is one cluster
+    wrap = _lattice_box((-0.002, 0.0, -0.01), (20, 10, 10), dx) % np.array([0.1, 1, 1]) \
+        - np.array([0, 0, 1])
+    assert fluid_clusters(wrap, 1.5 * dx, periodic_axis=0, period=0.1).max() == 0
+    assert fingertips(np.zeros((0, 3)), dx=dx, z_inlet=0.0, width=0.1) == []
