@@ -64,10 +64,17 @@ cdef class CBox:
         return (d[0], d[1], d[2])
 
 
+# Cells are cutoff / CELL_REACH wide and the stencil reaches CELL_REACH cells each
+# way: with reach 2 the 5x5x5 stencil covers (5/2)^3 = 15.6 cutoff^3 instead of the
+# 27 cutoff^3 of one-cutoff cells, so 42 % fewer distance tests per list build.
+DEF CELL_REACH = 2
+DEF STENCIL = 2 * CELL_REACH + 1
+
+
 cdef inline int axis_cells(int c, int nc, int periodic, int* out) noexcept nogil:
-    """Distinct cell indices adjacent to c along one axis (deduplicated when nc < 3)."""
+    """Distinct cell indices within CELL_REACH of c along one axis (deduplicated)."""
     cdef int n = 0, k, cc, t, dup
-    for k in range(-1, 2):
+    for k in range(-CELL_REACH, CELL_REACH + 1):
         cc = c + k
         if periodic:
             if cc < 0:
@@ -86,16 +93,23 @@ cdef inline int axis_cells(int c, int nc, int periodic, int* out) noexcept nogil
     return n
 
 
-def cell_grid(lo, hi, periodic, double cell_size):
-    """Cells per axis and their edge length for a given minimum cell size.
+def cell_reach():
+    """Cells per cutoff length (the stencil reaches this many cells each way)."""
+    return CELL_REACH
 
-    Periodic axes get an integer number of equal cells spanning the box; open axes
-    get cells of exactly `cell_size` starting at lo, and particles outside the box
-    are clamped into the edge cells (clamping is monotone, so neighbours within
-    one cell size stay within one cell index: the search remains exact).
+
+def cell_grid(lo, hi, periodic, double cutoff):
+    """Cells per axis and their edge length for a neighbour cutoff.
+
+    Cells are at least cutoff / CELL_REACH wide.  Periodic axes get an integer
+    number of equal cells spanning the box; open axes get cells of exactly that
+    size starting at lo, and particles outside the box are clamped into the edge
+    cells (clamping is monotone, so neighbours within the cutoff stay within
+    CELL_REACH cell indices: the search remains exact).
     """
     nc = np.zeros(3, dtype=np.int32)
     size = np.zeros(3)
+    cdef double cell_size = cutoff / CELL_REACH
     for a in range(3):
         L = hi[a] - lo[a]
         if periodic[a]:
@@ -157,9 +171,9 @@ cdef Py_ssize_t scan_row(Py_ssize_t i, const double[:, ::1] x, const int[:, ::1]
                          const signed char[::1] phase, int phase_filter,
                          int* out) noexcept nogil:
     """Neighbours j != i of particle i within sqrt(rc2); writes them to out if not NULL."""
-    cdef int cx[3]
-    cdef int cy[3]
-    cdef int cz[3]
+    cdef int cx[STENCIL]
+    cdef int cy[STENCIL]
+    cdef int cz[STENCIL]
     cdef int nxc, nyc, nzc, a, b, c, jj
     cdef Py_ssize_t cnt = 0, k, cid
     cdef int j
@@ -191,9 +205,9 @@ cdef Py_ssize_t scan_row(Py_ssize_t i, const double[:, ::1] x, const int[:, ::1]
 cdef Py_ssize_t row_bound(Py_ssize_t i, const int[:, ::1] coord, const long long[::1] start,
                           const int* ncell, const BoxC* box) noexcept nogil:
     """Upper bound on the row length of i: the particles in its stencil cells."""
-    cdef int cx[3]
-    cdef int cy[3]
-    cdef int cz[3]
+    cdef int cx[STENCIL]
+    cdef int cy[STENCIL]
+    cdef int cz[STENCIL]
     cdef int nxc, nyc, nzc, a, b, c
     cdef Py_ssize_t cid, tot = 0
     nxc = axis_cells(coord[i, 0], ncell[0], box.periodic[0], cx)

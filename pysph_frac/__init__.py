@@ -17,7 +17,7 @@ from .integrators import Integrator, ModifiedVelocityVerlet  # noqa: E402
 from .kernels import CubicSpline, Kernel, WendlandC2, support_from_n  # noqa: E402
 from .particles import FLUID, SOLID, ParticleSet  # noqa: E402
 from .simulation import Simulation  # noqa: E402
-from .walls import NoWall, WallBoundary  # noqa: E402
+from .walls import NoWall, PlainParticleWall, ProximityRatioWall, WallBoundary  # noqa: E402
 
 logging.getLogger("pysph_frac").addHandler(logging.NullHandler())
 
@@ -31,5 +31,6 @@ __all__ = [
     "Domain", "EquationOfState", "Linear", "Tait", "InteractionForce", "PairwiseForce2019",
     "CosineForce2016", "Integrator", "ModifiedVelocityVerlet", "Kernel", "WendlandC2",
     "CubicSpline", "support_from_n", "ParticleSet", "FLUID", "SOLID", "Simulation",
-    "NoWall", "WallBoundary", "openmp_enabled", "__version__",
+    "NoWall", "PlainParticleWall", "ProximityRatioWall", "WallBoundary", "openmp_enabled",
+    "__version__",
 ]

@@ -35,7 +35,7 @@ def _parser() -> argparse.ArgumentParser:
         description="Pairwise-force SPH (PF-SPH) for water in rock fractures.",
         epilog="Exit codes: 0 ok, 1 failure, 2 bad input, 130 interrupted.",
     )
-    sub = p.add_subparsers(dest="command", metavar="{run,check,bench}")
+    sub = p.add_subparsers(dest="command", metavar="{run,check,bench,sweep}")
     sub.required = True
 
     r = sub.add_parser("run", help="run a scene (default: the built-in droplet scene)",
@@ -67,6 +67,23 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("--log-level", default="WARNING", type=str.upper, choices=_LEVELS,
                    metavar="LEVEL", help="DEBUG, INFO, WARNING (default) or ERROR")
 
+    w = sub.add_parser("sweep", help="run a parameter sweep of a scene; tables 1 and 2",
+                       description="Run every case (Cartesian product of [vary]) of a sweep "
+                                   "file in its own folder, resuming interrupted cases and "
+                                   "skipping finished ones (done.json), then write table1/2 "
+                                   "(.csv, .md) and fits.json beside the paper's values.")
+    w.add_argument("sweep", metavar="SWEEP.toml", help="sweep file (see pysph_frac.sweep)")
+    w.add_argument("--out", metavar="DIR",
+                   help="sweep folder (default: runs/<sweep name>)")
+    w.add_argument("--threads", type=int, metavar="N",
+                   help="OpenMP threads per case, -1 = all (default: the scene's)")
+    w.add_argument("--dry-run", action="store_true", dest="dry_run",
+                   help="validate every case and list them with their status; run nothing")
+    w.add_argument("--report-only", action="store_true", dest="report_only",
+                   help="run nothing; assemble the tables from the finished cases")
+    w.add_argument("--log-level", default="INFO", type=str.upper, choices=_LEVELS,
+                   metavar="LEVEL", help="DEBUG, INFO (default), WARNING or ERROR")
+
     sub.add_parser("bench", help="benchmarks (pysph_frac.bench); arguments are passed on",
                    add_help=False)
     return p
@@ -86,6 +103,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return int(exc.code) if isinstance(exc.code, int) else EXIT_INPUT
         if args.command == "check":
             return _check(args)
+        if args.command == "sweep":
+            return _sweep(args)
         return _run(args)
     except KeyboardInterrupt:
         _err("interrupted")
@@ -298,6 +317,51 @@ def _run(args: argparse.Namespace) -> int:
             return EXIT_FAIL
     print(f"output: {out}")
     print(f"summary: {out / 'summary.json'}")
+    return EXIT_OK
+
+
+# -- sweep ------------------------------------------------------------------------------------
+def _sweep(args: argparse.Namespace) -> int:
+    from .scene import SceneError
+    from .sweep import SweepError, load_sweep, run_sweep
+
+    if args.dry_run and args.report_only:
+        _err("--dry-run and --report-only exclude each other")
+        return EXIT_INPUT
+    if args.threads is not None and (args.threads == 0 or args.threads < -1):
+        _err(f"--threads: must be -1 (all cores) or >= 1, got {args.threads}")
+        return EXIT_INPUT
+    with _logging(args.log_level):
+        try:
+            sw = load_sweep(args.sweep)
+        except SweepError as exc:
+            _err(str(exc))
+            return EXIT_INPUT
+        out = Path(args.out) if args.out else Path("runs") / sw.name
+        try:
+            with _tqdm_safe_logging():
+                status = run_sweep(sw, out, args.threads, dry_run=args.dry_run,
+                                   report_only=args.report_only, echo=print)
+        except KeyboardInterrupt:
+            _err(f"interrupted; finished cases keep their done.json, the running one its "
+                 f"checkpoints: rerun `pysph-frac sweep {args.sweep}` to continue")
+            return EXIT_INTERRUPT
+        except (SweepError, SceneError, ParameterError) as exc:
+            _err(str(exc))
+            return EXIT_INPUT
+        except Exception as exc:
+            log.error("%s: %s", type(exc).__name__, exc)
+            if args.log_level == "DEBUG":
+                traceback.print_exc()
+            return EXIT_FAIL
+    failed = [k for k, v in status.items() if v == "failed"]
+    if not args.dry_run:
+        print(f"sweep folder: {out}")
+        if (out / "table1.md").exists():
+            print(f"tables: {out / 'table1.md'}, {out / 'table2.md'}")
+    if failed:
+        _err(f"{len(failed)} case(s) failed: {', '.join(failed)} (see their run.log)")
+        return EXIT_FAIL
     return EXIT_OK
 
 

@@ -25,7 +25,7 @@ A *sweep file* (TOML) names a base scene and the values to vary; every combinati
     [analysis]                              # optional: how v_sec is computed (Eq 24)
     method = "arrival"                      # "arrival" | "increments" | "lsq"
     start_depth = 0.0                       # m below the inlet
-    end_depth = 0.29                        # m; default: fracture.length of the case
+    end_depth = 0.27                        # m; default: 0.9 x fracture.length of the case
     # t_start, t_end (s): optional time window; dry_as_zero = true
 
     [table]                                 # optional
@@ -97,6 +97,7 @@ log = logging.getLogger(__name__)
 
 __all__ = [
     "DONE",
+    "END_FRACTION",
     "MANIFEST",
     "NICHOLL_GLASS_2005",
     "PAPER_POWER_LAW",
@@ -108,9 +109,12 @@ __all__ = [
     "Sweep",
     "SweepError",
     "assemble_tables",
+    "case_front",
     "case_name",
+    "case_status",
     "collect_results",
     "expand_cases",
+    "load_manifest",
     "load_sweep",
     "paper_column",
     "run_sweep",
@@ -121,6 +125,8 @@ __all__ = [
 
 DONE = "done.json"
 MANIFEST = "sweep.json"
+#: default end of the measurement window, as a fraction of the fracture length
+END_FRACTION = 0.9
 
 # -- the paper's numbers -----------------------------------------------------------------------
 # Shigorina, Tartakovsky & Kordilla (2019), "Investigation of gravity-driven infiltration
@@ -327,7 +333,15 @@ def sweep_from_dict(raw: Mapping[str, Any], source: str = "<dict>",
             labels = [_label(v) for v in vals]
             dup = sorted({x for x in labels if labels.count(x) > 1})
             if dup:
-                errors.append(f"vary.\"{k}\": repeated value(s) {', '.join(dup)}")
+                same = [x for x in dup if len({repr(v) for v, lb in zip(vals, labels,
+                                                                         strict=True)
+                                               if lb == x}) == 1]
+                if same:
+                    errors.append(f"vary.\"{k}\": repeated value(s) {', '.join(same)}")
+                else:
+                    errors.append(f"vary.\"{k}\": different values print as the same label "
+                                  f"{', '.join(dup)} (6 significant digits); folder names "
+                                  "would clash")
                 continue
             vary[k] = list(vals)
 
@@ -378,6 +392,8 @@ def sweep_from_dict(raw: Mapping[str, Any], source: str = "<dict>",
             errors.append(f"table.{k}: unknown key; allowed: {', '.join(_TABLE_KEYS)}")
     if "rows" in table and table["rows"] not in vary:
         errors.append(f"table.rows: {table['rows']!r} is not a key of [vary]")
+    elif "rows" in table and not all(_is_number(v) for v in vary[table["rows"]]):
+        errors.append(f"table.rows: the values of {table['rows']!r} must be numbers (Q)")
     for k in ("aperture", "width"):
         if k in table and not (_is_number(table[k]) and table[k] > 0):
             errors.append(f"table.{k}: expected a number > 0 (m), got {table[k]!r}")
@@ -498,7 +514,8 @@ def scene_runner(case: Case, out_dir: Path, threads: int | None = None) -> None:
     Continues from the latest checkpoint in `out_dir` if there is one (refusing a checkpoint
     of a different scene), builds the scene's reporters (checkpoints, VTU frames, summary,
     the front tracker of an ``[analysis]`` section) into `out_dir` and runs to the scene's
-    end. Log lines of the run also go to ``out_dir/run.log``.
+    end. Log lines of the run (at the level of the "pysph_frac" logger) also go to
+    ``out_dir/run.log``.
 
     Parameters
     ----------
@@ -526,9 +543,6 @@ def scene_runner(case: Case, out_dir: Path, threads: int | None = None) -> None:
     fh = logging.FileHandler(out_dir / "run.log", encoding="utf-8")
     fh.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
     logger.addHandler(fh)
-    old_level = logger.level
-    if logger.getEffectiveLevel() > logging.INFO:
-        logger.setLevel(logging.INFO)
     try:
         sim, _ = scene.build(out_dir=out_dir, threads=threads)
         if state is not None:
@@ -544,7 +558,6 @@ def scene_runner(case: Case, out_dir: Path, threads: int | None = None) -> None:
     finally:
         logger.removeHandler(fh)
         fh.close()
-        logger.setLevel(old_level)
 
 
 def _case_geometry(case_dir: Path) -> dict[str, float]:
@@ -580,8 +593,10 @@ def case_front(sw: Sweep, case_dir: Path) -> dict[str, Any] | None:
     Parameters
     ----------
     sw : Sweep
-        Its ``analysis`` settings choose the method and window; ``end_depth`` defaults to the
-        case's fracture length.
+        Its ``analysis`` settings choose the method and window; ``end_depth`` defaults to
+        :data:`END_FRACTION` (0.9) times the case's fracture length: the deepest particle
+        never quite reaches the outlet, where particles are deleted, so a window ending at
+        the outlet itself would run on over the stalled front.
     case_dir : Path
 
     Returns
@@ -596,7 +611,9 @@ def case_front(sw: Sweep, case_dir: Path) -> dict[str, Any] | None:
     t, z = load_front_csv(path)
     an = sw.analysis
     geo = _case_geometry(case_dir)
-    end = an.get("end_depth", geo.get("length"))
+    end = an.get("end_depth")
+    if end is None and "length" in geo:
+        end = END_FRACTION * geo["length"]
     meta_p = case_dir / FRONT_META
     if end is None and meta_p.exists():
         end = json.loads(meta_p.read_text(encoding="utf-8")).get("max_depth_m")
@@ -619,11 +636,31 @@ def case_front(sw: Sweep, case_dir: Path) -> dict[str, Any] | None:
 def _write_manifest(sw: Sweep, out: Path, cases: Sequence[Case]) -> None:
     write_json_atomic(out / MANIFEST, _json_clean({
         "sweep": sw.source, "name": sw.name, "base": str(sw.base),
-        "vary": sw.vary, "row_key": sw.row_key, "column_keys": sw.column_keys,
+        # a list of [key, values] pairs: the key order makes the case names (JSON objects
+        # are written with sorted keys)
+        "vary": [[k, v] for k, v in sw.vary.items()], "row_key": sw.row_key,
+        "column_keys": sw.column_keys,
         "analysis": sw.analysis, "table": sw.table,
         "cases": [{"name": c.name, "values": c.values, "labels": c.labels,
                    "overrides": c.overrides} for c in cases],
     }))
+
+
+def load_manifest(out: str | os.PathLike[str]) -> Sweep:
+    """The Sweep of a sweep folder, rebuilt from its ``sweep.json`` (presets left out).
+
+    Enough to name the cases and assemble the tables (``--report-only`` without the sweep
+    file); the cases' overrides are in the manifest's ``cases`` list.
+    """
+    p = Path(out) / MANIFEST
+    m = json.loads(p.read_text(encoding="utf-8"))
+    raw: dict[str, Any] = {"base": m["base"], "name": m["name"],
+                           "vary": dict(m["vary"]) if isinstance(m["vary"], list)
+                           else m["vary"]}
+    for k in ("analysis", "table"):
+        if m.get(k):
+            raw[k] = {kk: vv for kk, vv in m[k].items() if vv is not None}
+    return sweep_from_dict(raw, source=str(p))
 
 
 def case_status(out: Path, case: Case) -> str:
@@ -683,6 +720,7 @@ def run_sweep(sw: Sweep, out: str | os.PathLike[str], threads: int | None = None
         for c in cases:
             status[c.name] = case_status(out, c)
         if out.exists():
+            _write_manifest(sw, out, cases)
             assemble_tables(sw, out)
         return status
     errs = []
@@ -806,10 +844,12 @@ def paper_column(label: str, mapping: Mapping[str, str] | None = None) -> str | 
     return _PAPER_ALIASES.get(label.lower())
 
 
-def _paper_row(Q: float, tol: float = 0.02) -> int | None:
-    Qs = PAPER_TABLE1["Q"]
-    best = min(range(len(Qs)), key=lambda i: abs(Q / Qs[i] - 1.0))
-    return best if abs(Q / Qs[best] - 1.0) <= tol else None
+def _paper_row(q: float, tol: float = 0.02) -> int | None:
+    """Row of the paper's tables with specific discharge q [m/s] (within `tol`)."""
+    area = PAPER_SETUP["aperture_m"] * PAPER_SETUP["width_m"]
+    qs = [Q / area for Q in PAPER_TABLE1["Q"]]
+    best = min(range(len(qs)), key=lambda i: abs(q / qs[i] - 1.0))
+    return best if abs(q / qs[best] - 1.0) <= tol else None
 
 
 def _col_label(case: Case, keys: Sequence[str]) -> str:
@@ -831,9 +871,13 @@ def assemble_tables(sw: Sweep, out: str | os.PathLike[str], *,
                     results: Sequence[CaseResult] | None = None) -> dict[str, Path]:
     r"""Write Tables 1 and 2 of the paper for the sweep, beside the paper's values.
 
-    * ``table1.csv``: ``Q_m3_per_s``, then per column ``c``: ``c_v_mean``, ``c_sd`` (m/s,
-      Eq 25), ``c_n`` (sections), and ``paper_c_v_mean``, ``paper_c_sd`` where the column
-      maps to one of the paper's (:func:`paper_column`; rows matched by Q within 2 %).
+    * ``table1.csv``: ``Q_m3_per_s``, ``q_m_per_s`` (Eq 26), ``paper_Q_m3_per_s`` (the
+      paper's row), then per column ``c``: ``c_v_mean``, ``c_sd`` (m/s, Eq 25), ``c_n``
+      (sections), and ``paper_c_v_mean``, ``paper_c_sd`` where the column maps to one of the
+      paper's (:func:`paper_column`). Rows are matched to the paper's by the specific
+      discharge q = Q/(bd) within 2 % (the paper's q = Q/(2 mm x 10 cm)), so that a reduced
+      fracture (smaller d at the paper's q) is compared at the same flux per unit width;
+      for the paper's own geometry this is matching by Q.
     * ``table1.md``: the same as Markdown, cells "sim (paper)".
     * ``table2.csv``/``table2.md``: ``Q``, :math:`q = Q/(bd)` (Eq 26) and
       :math:`v^* = \bar v/b` (Eq 27) per column, with the paper's v*; the power-law fits
@@ -860,7 +904,8 @@ def assemble_tables(sw: Sweep, out: str | os.PathLike[str], *,
     results = collect_results(sw, out) if results is None else list(results)
     rk, ck = sw.row_key, sw.column_keys
     mapping = sw.table.get("paper")
-    rows: list[float] = sorted({float(r.case.values[rk]) for r in results}) if rk else []
+    # every planned row (a case not finished yet shows "–"), beside the paper's values
+    rows: list[float] = sorted({float(v) for v in sw.vary[rk]}) if rk else []
     cols: list[str] = []
     for c in sw.cases:
         lab = _col_label(c, ck)
@@ -883,14 +928,14 @@ def assemble_tables(sw: Sweep, out: str | os.PathLike[str], *,
 
     def paper1(Q: float, col: str, what: str) -> float:
         pc = paper_column(col, mapping)
-        i = _paper_row(Q)
+        i = _paper_row(Q / (b * d))
         if pc is None or i is None:
             return math.nan
         return float(PAPER_TABLE1[pc][what][i])
 
     def paper2(Q: float, col: str) -> float:
         pc = paper_column(col, mapping)
-        i = _paper_row(Q)
+        i = _paper_row(Q / (b * d))
         if pc is None or i is None:
             return math.nan
         return float(PAPER_TABLE2[pc][i])
@@ -901,22 +946,24 @@ def assemble_tables(sw: Sweep, out: str | os.PathLike[str], *,
 
     written: dict[str, Path] = {}
     # Table 1
-    hdr = ["Q_m3_per_s"]
+    hdr = ["Q_m3_per_s", "q_m_per_s", "paper_Q_m3_per_s"]
     for c in cols:
         hdr += [f"{c}_v_mean", f"{c}_sd", f"{c}_n", f"paper_{c}_v_mean", f"paper_{c}_sd"]
     lines = []
     for Q in rows:
-        line: list[Any] = [Q]
+        i = _paper_row(Q / (b * d))
+        line: list[Any] = [Q, Q / (b * d), math.nan if i is None else PAPER_TABLE1["Q"][i]]
         for c in cols:
             r = cell.get((Q, c))
             line += [sim(Q, c, "v_mean"), sim(Q, c, "v_std"), "" if r is None else r.n,
                      paper1(Q, c, "v_mean"), paper1(Q, c, "sd")]
         lines.append(line)
     written["table1.csv"] = _write_csv(out / "table1.csv", hdr, lines)
-    md = ["| Q (m³/s) | " + " | ".join(f"{c} v̄ (m/s) | {c} σ_v (m/s)" for c in cols) + " |",
-          "|---|" + "---|---|" * len(cols)]
+    md = ["| Q (m³/s) | q (m/s) | "
+          + " | ".join(f"{c} v̄ (m/s) | {c} σ_v (m/s)" for c in cols) + " |",
+          "|---|---|" + "---|---|" * len(cols)]
     for Q in rows:
-        cells = [f"{Q:g}"]
+        cells = [f"{Q:g}", f"{Q / (b * d):.3g}"]
         for c in cols:
             cells.append(f"{_fmt(sim(Q, c, 'v_mean'))} ({_fmt(paper1(Q, c, 'v_mean'))})")
             cells.append(f"{_fmt(sim(Q, c, 'v_std'))} ({_fmt(paper1(Q, c, 'sd'))})")
@@ -924,7 +971,9 @@ def assemble_tables(sw: Sweep, out: str | os.PathLike[str], *,
     md += ["", f"Simulated (paper, Table 1 of Shigorina et al. 2019). v̄: mean over the "
            f"sections of the front velocity v_sec (Eq 24, method "
            f"\"{sw.analysis.get('method', 'arrival')}\"); σ_v: its standard deviation "
-           "over the sections (m/s)."]
+           f"over the sections (m/s). Paper rows matched by q = Q/(b d) (b = {b:g} m, "
+           f"d = {d:g} m here; the paper's Q = q x {PAPER_SETUP['aperture_m']:g} m x "
+           f"{PAPER_SETUP['width_m']:g} m)."]
     written["table1.md"] = _write_text(out / "table1.md", "\n".join(md) + "\n")
 
     # Table 2

@@ -12,8 +12,12 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from pysph_frac.analysis.fingers import fingertips, fluid_clusters, tip_length_eq35, \
-    tip_length_model
+from pysph_frac.analysis.fingers import (
+    fingertips,
+    fluid_clusters,
+    tip_length_eq35,
+    tip_length_model,
+)
 from pysph_frac.analysis.front import (
     FrontTracker,
     critical_flux,
@@ -48,7 +52,7 @@ def test_constant_velocities_recovered_exactly(method):
     v = np.linspace(0.1, 0.4, 20)
     t = np.arange(0.0, 1.0, 0.005)
     z = synthetic_front(v, t)
-    got = section_velocities(t, z, method=method, end_depth=L)
+    got = section_velocities(t, z, method=method, end_depth=0.25)
     np.testing.assert_allclose(got, v, rtol=1e-9)
     st = front_statistics(got)
     assert st.n == 20
@@ -62,8 +66,13 @@ def test_without_end_depth_the_outlet_plateau_biases_the_paper_average():
     t = np.linspace(0.0, 2.0, 401)  # reaches L at 1 s, then a 1 s plateau
     z = synthetic_front(v, t)
     np.testing.assert_allclose(section_velocities(t, z, method="arrival"), 0.15, rtol=1e-9)
-    np.testing.assert_allclose(section_velocities(t, z, method="arrival", end_depth=L), 0.3,
-                               rtol=1e-9)
+    np.testing.assert_allclose(section_velocities(t, z, method="arrival", end_depth=0.9 * L),
+                               0.3, rtol=1e-9)
+    # the deepest particle never quite reaches the outlet (deleted beyond it): with
+    # end_depth = L the window runs on over the plateau
+    z = np.minimum(z, L - 1e-4)
+    v_at_L = section_velocities(t, z, end_depth=L)
+    np.testing.assert_allclose(v_at_L, (L - 1e-4) / 2.0, rtol=1e-9)
 
 
 @pytest.mark.parametrize("method,tol", [("arrival", 0.02), ("lsq", 0.01)])
@@ -72,24 +81,31 @@ def test_noisy_fronts(method, tol):
     v = rng.uniform(0.2, 0.6, 20)
     t = np.arange(0.0, 0.6, 0.002)
     z = synthetic_front(v, t, noise=5e-4, seed=1)  # 0.5 mm noise ~ 2.5 dx
-    got = section_velocities(t, z, method=method, end_depth=L, start_depth=0.01)
+    got = section_velocities(t, z, method=method, end_depth=0.25, start_depth=0.01)
     np.testing.assert_allclose(got, v, rtol=tol)
     st = front_statistics(got)
     assert st.mean == pytest.approx(v.mean(), rel=tol)
     assert st.std == pytest.approx(v.std(), abs=tol * v.mean())
 
 
-def test_literal_increments_suffer_from_a_receding_droplet():
-    """A droplet drifting out of the strip makes z jump back; the running max ignores it."""
+def test_arrival_uses_the_running_maximum_and_interpolated_crossings():
+    """A droplet leaves the strip at the end: the raw front recedes, the running max does not.
+
+    ``increments`` telescopes to the net raw displacement over the window; ``arrival`` uses
+    first-passage times, exact for a straight front even on an irregular sampling.
+    """
     t = np.arange(0.0, 1.0, 0.01)
     z = 0.2 * t
-    z[50:] -= 0.03  # the deepest droplet left the strip at t = 0.5 s
+    z[95:] -= 0.03  # the deepest droplet drifted out of the strip at t = 0.95 s
     z = z[:, None]
     arr = section_velocities(t, z, method="arrival")[0]
     inc = section_velocities(t, z, method="increments")[0]
-    # running max: stalls 0.15 s until the film catches up, then 0.2 m/s again
-    assert arr == pytest.approx(0.198 / 0.99, rel=1e-9)
-    assert inc < 0.17
+    assert arr == pytest.approx(0.2 * 0.94 / 0.99, rel=1e-9)  # stalls after 0.94 s
+    assert inc == pytest.approx((0.2 * 0.99 - 0.03) / 0.99, rel=1e-9)
+    rng = np.random.default_rng(5)
+    t = np.sort(rng.uniform(0.0, 1.0, 60))
+    z = np.minimum(0.3 * t, 0.25)[:, None]
+    assert section_velocities(t, z, end_depth=0.2)[0] == pytest.approx(0.3, rel=1e-9)
 
 
 def test_stalling_and_dry_sections():
@@ -238,6 +254,17 @@ def test_front_tracker_csv_and_restart(tmp_path):
     np.testing.assert_allclose(t3, ref_t, atol=1e-12)
     np.testing.assert_allclose(z3, ref_z, atol=1e-12)
 
+    # the checkpoint reporter ran first at the checkpoint's step: the tracker's state is from
+    # before its report of that step, which the restart then writes from the restored state
+    tr5 = FrontTracker(tmp_path / "b", every_time=0.05, n_sections=n, width=0.1, z_inlet=0.0)
+    tr5.restore({"index": 3, "next_time": 0.15, "rows": 3})
+    x, ph = state_at(t_ck)
+    tr5.start(fake_sim(x, ph, time=t_ck, step=step_ck), 0.3, None)
+    t5, z5 = load_front_csv(tmp_path / "b" / "front.csv")
+    np.testing.assert_allclose(t5, ref_t[:4], atol=1e-12)
+    np.testing.assert_allclose(z5, ref_z[:4], atol=1e-12)
+    assert tr5.state()["rows"] == 4 and tr5.next_time == pytest.approx(0.2)
+
     # a fresh tracker (nothing restored) starts a new file
     tr4 = FrontTracker(tmp_path / "b", every_time=0.05, n_sections=n, width=0.1, z_inlet=0.0)
     x, ph = state_at(0.0)
@@ -304,15 +331,39 @@ def test_fingertips_on_synthetic_fingers():
     slug_f, fin = f  # sorted by depth
     assert slug_f.detached and not fin.detached
     assert fin.necked
-    assert fin.length == pytest.approx(0.004, abs=2 * dx)
+    assert fin.length == pytest.approx(0.004, abs=1e-12)
     assert fin.width == pytest.approx(0.006, rel=0.05)
-    assert fin.velocity == pytest.approx(-(-0.5), rel=1e-9)
+    assert fin.velocity == pytest.approx(0.5, rel=1e-9)  # flow_sign * v_z, v_z = -0.5
     assert fin.front_depth == pytest.approx(0.044 - 0.5 * dx)
     assert fin.section == int(0.02 / 0.005)
-    assert slug_f.length == pytest.approx(0.008 - dx, abs=1e-12)  # no neck: whole slug
+    assert slug_f.length == pytest.approx(0.008, abs=1e-12)  # no neck: whole slug
     assert slug_f.velocity == pytest.approx(0.3)
     # periodic across the width: a finger straddling x = 0 is one cluster
     wrap = _lattice_box((-0.002, 0.0, -0.01), (20, 10, 10), dx) % np.array([0.1, 1, 1]) \
         - np.array([0, 0, 1])
     assert fluid_clusters(wrap, 1.5 * dx, periodic_axis=0, period=0.1).max() == 0
     assert fingertips(np.zeros((0, 3)), dx=dx, z_inlet=0.0, width=0.1) == []
+
+
+# -- figures --------------------------------------------------------------------------------
+def test_plots_write_png(tmp_path):
+    pytest.importorskip("matplotlib")
+    from pysph_frac.analysis import plots
+
+    t = np.linspace(0.0, 1.0, 50)
+    z = synthetic_front(np.linspace(0.2, 0.4, 20), t)
+    v = section_velocities(t, z, end_depth=0.27)
+    Q = np.array([4e-6, 2e-5, 1e-4])
+    vm = {"smooth": (Q, [0.15, 0.4, 0.9]), "D10": (Q, [0.13, 0.36, 0.7])}
+    sd = {"smooth": (Q, [0.03, 0.03, 0.002]), "D10": (Q, [0.04, 0.04, 0.004])}
+    vs = {k: (Q / (B * D), np.asarray(y) / B) for k, (_, y) in vm.items()}
+    paths = [
+        plots.plot_front_positions(t, z, tmp_path / "front.png", length=L, v_sec=v, title="x"),
+        plots.plot_mean_velocity(vm, tmp_path / "fig3.png"),
+        plots.plot_velocity_std(sd, tmp_path / "fig4.png"),
+        plots.plot_vstar(vs, tmp_path / "fig7.png"),
+        plots.plot_tip_length({"smooth": ([0.1, 0.5], [0.011, 0.02])}, tmp_path / "fig8.png"),
+    ]
+    for p in paths:
+        assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert not list(tmp_path.glob(".*.tmp"))

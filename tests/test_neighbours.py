@@ -103,13 +103,19 @@ CASES = ["periodic_random", "mixed_lattice", "open_outside", "mixed_outside", "p
 
 
 def test_cell_counts_of_small_periodic_boxes():
-    for name, expected in [("periodic_2cells", [2, 2, 3]), ("periodic_3cells", [3, 3, 3]),
-                           ("periodic_exactly_2x", [2, 2, 2])]:
+    # cells are >= cutoff / reach wide; these boxes hold fewer cells than the
+    # (2 reach + 1)-wide stencil along some axis, which exercises the deduplication
+    reach = _core.cell_reach()
+    small = False
+    for name in ("periodic_2cells", "periodic_3cells", "periodic_exactly_2x"):
         lo, hi, per, _ = _case(name)
         ncell, size = _core.cell_grid(lo, hi, per, CUT)
-        assert list(ncell) == expected, name
-        assert np.all(size >= CUT)
+        expected = np.floor((hi - lo) * reach / CUT * (1 + 1e-12)).astype(int)
+        assert list(ncell) == list(expected), name
+        small |= bool(np.any(ncell < 2 * reach + 1))
+        assert np.all(size >= CUT / reach * (1 - 1e-12))
         np.testing.assert_allclose(size * ncell, hi - lo, rtol=1e-14)
+    assert small
 
 
 @pytest.mark.parametrize("name", CASES)

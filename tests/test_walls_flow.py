@@ -3,19 +3,23 @@
 physics.md §6 and §12.  SI units throughout.  The fluid is on the simple cubic lattice of spacing
 DX; the walls are ``n_wall_layers(h, dx)`` = 3 solid layers per plate, fixed, and the fluid-solid
 *interface* (the nominal wall) lies half a spacing beyond the outermost solid layer
-(:func:`pysph_frac.geometry.parallel_plates`).  The solid particles' ``v``/``vest`` are the wall
-velocity used by the Morris viscous term; nothing else imposes no-slip.
+(:func:`pysph_frac.geometry.parallel_plates`).  Every series below is taken with the wall AT
+THE INTERFACE.  The wall is ``ProximityRatioWall()`` with its defaults unless a test says
+otherwise; its ``no_slip`` option sets the velocity the solids show the Morris viscous term.
 
 What the measurements say (numbers and tables in docs/walls_validation.md):
 
-* The zero-velocity wall particles put the *hydrodynamic* no-slip plane DELTA ~ 0.64 DX beyond the
-  interface, inside the wall (about 0.14 DX past the first solid layer).  This is a property of
-  the discretised equations, not of the time integration: the exact steady solution of the
-  lattice-summed Morris operator (:func:`discrete_steady`, no time stepping) gives the same slip,
-  and the simulations reproduce that solution to < 1 %.  With the wall at the interface the
-  steady Poiseuille profile is off by 4*DELTA/b of v_max and the mean by ~6*DELTA/b, far above
-  5 % for b = 10-16 DX; those checks are kept as strict xfails, with the tolerance the brief asks
-  for.  With the no-slip plane at DELTA the series solutions match to < 1 % at every time.
+* Default, no_slip="extrapolated" (Adami, Hu & Adams 2012: each active wall particle gets
+  2 v_wall - the Shepard average of the fluid around it): the no-slip plane is at the interface
+  to 0.06 DX (Poiseuille, b = 10 DX; 0.04 at 16, ~DX^2/b) and 0.005 DX (Couette).  B1 and B2
+  hold within 5 % at the fracture aperture b = 10 DX, at early, intermediate and steady times
+  (worst: steady Poiseuille profile 2.7 % of v_max, mean +3.7 %).
+* The paper's no_slip="zero" (solids carry the wall velocity): the no-slip plane lies
+  DELTA ~ 0.64 DX beyond the interface, inside the wall.  Both are properties of the
+  discretised equations, not of the time integration: the exact steady solution of the
+  lattice-summed Morris operator (:func:`discrete_steady`, no time stepping, either wall mode)
+  gives the same slip, and the simulations reproduce that solution to < 1.5 %.
+  :func:`test_zero_wall_no_slip_plane_inside_the_wall` keeps that as a regression.
 * The hydrostatic column has a static odd-even (layer-pairing) pressure pattern: the alternating
   mode is in the null space of the symmetric SPH pressure gradient on a lattice, so it survives
   in equilibrium.  The slope is measured on the kernel-smoothed (Shepard) pressure, which is what
@@ -48,7 +52,7 @@ LAT = 8                        # lateral periodic cells: box >= 2 x cutoff (2 x 
 NU = 1e-4                      # m^2/s
 C_FLOW = 1.0                   # m/s
 V_REF = 0.02                   # m/s: Poiseuille centre-line speed / Couette plate speed (Ma 0.02)
-NB = 16                        # gap b = NB DX (3.2 mm)
+NB = 10                        # gap b = NB DX (2 mm): the fracture aperture (physics.md §9)
 
 
 # --------------------------------------------------------------------------------------------
@@ -87,23 +91,24 @@ def _layer_sums(kernel, dy):
     return float(np.sum(kernel.w(r))), float(np.sum(kernel.fr(r)))
 
 
-def discrete_steady(nb, layers, F=0.0, v_lo=0.0, v_hi=0.0, mu=RHO0 * NU, solid_rho="sum"):
+def discrete_steady(nb, layers, F=0.0, v_lo=0.0, v_hi=0.0, mu=RHO0 * NU, solid_rho="sum",
+                    no_slip="extrapolated"):
     """Steady v_x per fluid layer of the lattice-summed Morris operator (viscous + body force).
 
     Layers sit at y = (k + 1/2) DX (fluid, k = 0..nb-1) and -(j + 1/2) DX, b + (j + 1/2) DX
     (solids).  Densities are the lattice summation densities (solid_rho="rho0": solids at rho0,
-    the 'rho0' solid_pressure mode).  Returns (y_fluid [m], v [m/s]).
+    the 'rho0' solid_pressure mode).  The velocity a solid layer s shows the viscous term is
+    v_w (no_slip="zero") or, as in ``_core.wall_velocity`` (no_slip="extrapolated"),
+    2 v_w - sum_f W_sf v_f / sum_f W_sf over the fluid layers within h; both are linear in
+    the fluid velocities, so the steady state is one linear solve.  Returns (y_fluid [m], v).
     """
     k = pf.WendlandC2(h=H)
     ys = np.concatenate([-(np.arange(layers)[::-1] + 0.5), np.arange(nb) + 0.5,
                          nb + np.arange(layers) + 0.5]) * DX
     solid = np.r_[np.ones(layers, bool), np.zeros(nb, bool), np.ones(layers, bool)]
     vw = np.r_[np.full(layers, v_lo), np.zeros(nb), np.full(layers, v_hi)]
-    d = ys[:, None] - ys[None, :]
-    sums = {}
-    for s in np.unique(np.round(np.abs(d) / DX).astype(int)):
-        sums[s] = _layer_sums(k, s * DX)
-    idx = np.round(np.abs(d) / DX).astype(int)
+    idx = np.round(np.abs(ys[:, None] - ys[None, :]) / DX).astype(int)
+    sums = {s: _layer_sums(k, s * DX) for s in np.unique(idx)}
     SW = np.vectorize(lambda s: sums[s][0])(idx)
     SF = np.vectorize(lambda s: sums[s][1])(idx)
     rho = MASS * SW.sum(axis=1)
@@ -111,12 +116,21 @@ def discrete_steady(nb, layers, F=0.0, v_lo=0.0, v_hi=0.0, mu=RHO0 * NU, solid_r
         rho[solid] = RHO0
     K = MASS * 2 * mu / (rho[:, None] * rho[None, :]) * SF   # a_i = sum_j K_ij (v_i - v_j) + F
     np.fill_diagonal(K, 0.0)
-    fl = np.flatnonzero(~solid)
-    A = np.diag(K[fl].sum(axis=1)) - K[np.ix_(fl, fl)]
-    rhs = -F + K[np.ix_(fl, np.flatnonzero(solid))] @ vw[solid]
+    fl, so = np.flatnonzero(~solid), np.flatnonzero(solid)
+    # solid velocities seen by the viscous term: v_s = a_s + M_sf v_f
+    if no_slip == "zero":
+        a_s, M = vw[so], np.zeros((len(so), len(fl)))
+    elif no_slip == "extrapolated":
+        Wsf = SW[np.ix_(so, fl)]
+        assert np.all(Wsf.sum(axis=1) > 0)     # every solid layer has fluid within h here
+        a_s, M = 2.0 * vw[so], -Wsf / Wsf.sum(axis=1, keepdims=True)
+    else:
+        raise ValueError(no_slip)
     # sum_j K_ij (v_i - v_j) = -F  <=>
-    # (sum_j K_ij) v_i - sum_fluid K_ij v_j = -F + sum_solid K_ij v_w
-    v = np.linalg.solve(A, rhs)
+    # (sum_j K_ij) v_i - sum_fluid K_ij v_j - sum_solid K_is (M v)_s = -F + sum_solid K_is a_s
+    Kfs = K[np.ix_(fl, so)]
+    A = np.diag(K[fl].sum(axis=1)) - K[np.ix_(fl, fl)] - Kfs @ M
+    v = np.linalg.solve(A, -F + Kfs @ a_s)
     return ys[fl], v
 
 
@@ -126,27 +140,39 @@ def parabola_zeros(y, v):
     return np.sort(np.roots(coef).real), 2 * coef[0]
 
 
+def poiseuille_slip(y, v, b):
+    """No-slip-plane offset [m] beyond the interfaces (mean of both) from a parabola fit."""
+    z, _ = parabola_zeros(y, v)
+    return 0.5 * ((0.0 - z[0]) + (z[1] - b))
+
+
+def couette_slip(y, v, v0, b):
+    """No-slip-plane offset [m] beyond the interfaces (mean of both) from a linear fit."""
+    a, b0 = np.polyfit(y, v, 1)
+    return 0.5 * ((0.0 - (-b0 / a)) + ((v0 - b0) / a - b))
+
+
 def discrete_slip_poiseuille(nb, **kw):
     """No-slip-plane offset DELTA [m] beyond the interface, steady discrete Poiseuille flow."""
     y, v = discrete_steady(nb, n_wall_layers(H, DX), F=1.0, **kw)
-    z, _ = parabola_zeros(y, v)
-    return 0.5 * ((0.0 - z[0]) + (z[1] - nb * DX))
+    return poiseuille_slip(y, v, nb * DX)
 
 
-def discrete_slip_couette(nb):
+def discrete_slip_couette(nb, **kw):
     """No-slip-plane offset DELTA [m] of the steady discrete Couette flow (linear fit)."""
-    y, v = discrete_steady(nb, n_wall_layers(H, DX), v_hi=1.0)
-    a, b0 = np.polyfit(y, v, 1)
-    return 0.5 * ((0.0 - (-b0 / a)) + ((1.0 - b0) / a - nb * DX))
+    y, v = discrete_steady(nb, n_wall_layers(H, DX), v_hi=1.0, **kw)
+    return couette_slip(y, v, 1.0, nb * DX)
 
 
 # --------------------------------------------------------------------------------------------
 # channel scenes
 # --------------------------------------------------------------------------------------------
-def channel(nb, *, gravity=None, v_upper=0.0, c=C_FLOW, nu=NU, solid_pressure="clamp"):
+def channel(nb, *, gravity=None, v_upper=0.0, c=C_FLOW, nu=NU, wall=None):
     """Plates normal to y, periodic in x and z; fluid lattice at rest filling the gap exactly.
 
-    Returns (sim, gap_lo, gap_hi).  The upper plate's solid particles carry v = vest = v_upper x.
+    Returns (sim, gap_lo, gap_hi).  The upper plate's solid particles carry v = v_upper x (the
+    wall velocity; with no_slip="extrapolated" the engine overwrites their vest every step).
+    ``wall``: the WallBoundary, default ``ProximityRatioWall()`` with all its defaults.
     """
     b = nb * DX
     L = LAT * DX
@@ -161,7 +187,7 @@ def channel(nb, *, gravity=None, v_upper=0.0, c=C_FLOW, nu=NU, solid_pressure="c
     dom = pf.Domain([0, glo - (layers + 1) * DX, 0], [L, ghi + (layers + 1) * DX, L],
                     (True, False, True))
     sim = pf.Simulation(ps, dom, pf.WendlandC2(h=H), pf.Tait(rho0=RHO0, c=c), mu=RHO0 * nu,
-                        gravity=gravity, wall=ProximityRatioWall(solid_pressure=solid_pressure),
+                        gravity=gravity, wall=ProximityRatioWall() if wall is None else wall,
                         dx=DX, n_threads=1)
     return sim, glo, ghi
 
@@ -214,138 +240,168 @@ def _check_conservation(snaps):
 # --------------------------------------------------------------------------------------------
 # the no-slip plane of the discretisation (fast, no time stepping)
 # --------------------------------------------------------------------------------------------
-def test_discrete_no_slip_plane_lies_inside_the_wall():
-    """The exact steady lattice solution puts no-slip ~0.64 DX beyond the interface, for any b.
+def test_discrete_no_slip_plane_default_wall():
+    """Default wall (no_slip="extrapolated"): the exact steady lattice solution has its
+    no-slip plane at the interface to < 0.07 DX, so B1/B2 hold at b = 10 DX already.
 
-    Independent of the gap (b = 10..48 DX), of the solid density treatment ('clamp'/'eos' use
-    the summation density, 'rho0' fixes it) and of Poiseuille vs Couette forcing; the bulk
-    viscosity is right (curvature F/nu within 1 %).
+    Couette (linear profile): |DELTA| < 0.005 DX for every gap.  Poiseuille: DELTA = 0.061 DX at
+    b = 10 DX, falling with b (0.036 at 16, 0.008 at 48): the Shepard average that the ghost
+    velocity mirrors is exact for a linear profile, and the residual slip comes from the
+    profile's curvature, ~DX^2/b.  Steady profile 2.6 % of v_max and mean +3.9 % at b = 10 DX,
+    i.e. within the 5 % of B1; the bulk viscosity is right (curvature F/nu within 1 %).
     """
     deltas = {nb: discrete_slip_poiseuille(nb) / DX for nb in (10, 16, 32, 48)}
-    d_rho0 = discrete_slip_poiseuille(10, solid_rho="rho0") / DX
-    d_couette = discrete_slip_couette(NB) / DX
-    _report("discrete slip / DX", **{f"b{k}": v for k, v in deltas.items()}, rho0_b10=d_rho0,
-            couette_b16=d_couette)
-    for d in (*deltas.values(), d_rho0, d_couette):
-        assert 0.55 < d < 0.75
-    assert max(deltas.values()) - min(deltas.values()) < 0.05
+    d_couette = {nb: discrete_slip_couette(nb) / DX for nb in (10, 16, 48)}
+    _report("discrete slip / DX, extrapolated", **{f"b{k}": v for k, v in deltas.items()},
+            **{f"couette_b{k}": v for k, v in d_couette.items()})
+    assert all(0.0 < d < 0.07 for d in deltas.values())
+    assert list(deltas.values()) == sorted(deltas.values(), reverse=True)
+    assert all(abs(d) < 0.005 for d in d_couette.values())
+    b = 10 * DX
+    y, v = discrete_steady(10, n_wall_layers(H, DX), F=1.0)
+    vm = b**2 / (8 * NU)
+    err = np.max(np.abs(v - poiseuille_series(y, np.inf, 1.0, NU, b))) / vm
+    mean = float(np.mean(v)) / (b**2 / (12 * NU))
+    _report("discrete steady b10, extrapolated", err_interface=err, mean_ratio=mean)
+    assert err < 0.05
+    assert mean == pytest.approx(1.0, rel=0.05)
     y, v = discrete_steady(48, n_wall_layers(H, DX), F=1.0)
     _, curv = parabola_zeros(y, v)
     assert -curv * NU == pytest.approx(1.0, rel=0.01)
 
 
+def test_discrete_no_slip_plane_zero_wall():
+    """The paper's wall (no_slip="zero"): the exact steady lattice solution puts no-slip
+    ~0.64 DX beyond the interface, inside the wall, for any b.
+
+    Independent of the gap (b = 10..48 DX), of the solid density treatment ('clamp'/'eos' use
+    the summation density, 'rho0' fixes it) and of Poiseuille vs Couette forcing; the bulk
+    viscosity is right (curvature F/nu within 1 %).
+    """
+    deltas = {nb: discrete_slip_poiseuille(nb, no_slip="zero") / DX for nb in (10, 16, 32, 48)}
+    d_rho0 = discrete_slip_poiseuille(10, solid_rho="rho0", no_slip="zero") / DX
+    d_couette = discrete_slip_couette(10, no_slip="zero") / DX
+    _report("discrete slip / DX, zero", **{f"b{k}": v for k, v in deltas.items()},
+            rho0_b10=d_rho0, couette_b10=d_couette)
+    for d in (*deltas.values(), d_rho0, d_couette):
+        assert 0.55 < d < 0.75
+    assert max(deltas.values()) - min(deltas.values()) < 0.05
+    y, v = discrete_steady(48, n_wall_layers(H, DX), F=1.0, no_slip="zero")
+    _, curv = parabola_zeros(y, v)
+    assert -curv * NU == pytest.approx(1.0, rel=0.01)
+
+
 # --------------------------------------------------------------------------------------------
-# B1: transient plane Poiseuille flow
+# B1: transient plane Poiseuille flow, default wall, wall at the interface
 # --------------------------------------------------------------------------------------------
-def _poiseuille_case(nb, fractions):
+# b = 10 DX (the fracture aperture, physics.md §9) in the default run; b = 16 DX in the slow one
+GAPS = [NB, pytest.param(16, marks=pytest.mark.slow)]
+P_TIMES = (0.25, 1.0, 6.0)      # in tau1: early, intermediate, steady (exp(-6) = 0.25 %)
+C_TIMES = (0.5, 2.0, 5.0)
+
+
+def _poiseuille_case(nb, fractions, wall=None):
     b = nb * DX
     F = 8 * NU * V_REF / b**2                     # body force [m/s^2]: v_max = F b^2/(8 nu)
     tau1 = b**2 / (math.pi**2 * NU)
-    sim, glo, _ = channel(nb, gravity=(F, 0.0, 0.0))
+    sim, glo, _ = channel(nb, gravity=(F, 0.0, 0.0), wall=wall)
     snaps = run_snapshots(sim, glo, nb, [f * tau1 for f in fractions])
-    return dict(sim=sim, F=F, b=b, tau1=tau1, vmax=F * b**2 / (8 * NU), snaps=snaps,
-                delta=discrete_slip_poiseuille(nb))
+    mode = sim.wall.no_slip
+    y_d, v_d = discrete_steady(nb, n_wall_layers(H, DX), F=F, no_slip=mode)
+    return dict(sim=sim, nb=nb, F=F, b=b, tau1=tau1, vmax=F * b**2 / (8 * NU), snaps=snaps,
+                delta=poiseuille_slip(y_d, v_d, b), v_discrete=v_d, mode=mode)
 
 
 def _poiseuille_errors(case, s):
+    """(error with the wall at the interface, error with the no-slip plane at DELTA) / v_max."""
     F, b, d, vm = case["F"], case["b"], case["delta"], case["vmax"]
     e_if = np.max(np.abs(s["v"] - poiseuille_series(s["y"], s["t"], F, NU, b))) / vm
     e_eff = np.max(np.abs(s["v"] - poiseuille_series(s["y"] + d, s["t"], F, NU, b + 2 * d))) / vm
     return e_if, e_eff
 
 
-@pytest.fixture(scope="module")
-def poiseuille_early():
-    return _poiseuille_case(NB, [0.25])
+def _report_poiseuille(case):
+    for s in case["snaps"]:
+        e_if, e_eff = _poiseuille_errors(case, s)
+        _report(f"poiseuille {case['mode']} b={case['nb']}dx", t_over_tau1=s["t"] / case["tau1"],
+                steps=s["steps"], err_interface=e_if, err_delta=e_eff,
+                err_discrete=np.max(np.abs(s["v"] - case["v_discrete"])) / case["vmax"],
+                wall_s=s["wall_s"])
 
 
-def test_poiseuille_early_time(poiseuille_early):
-    """B1 at t = 0.25 tau1 (b = 16 DX): series within 5 % of v_max with the wall at the interface.
+@pytest.fixture(scope="module", params=GAPS, ids=lambda nb: f"b{nb}")
+def poiseuille(request):
+    case = _poiseuille_case(request.param, P_TIMES)
+    assert case["mode"] == "extrapolated"          # the default wall
+    _report_poiseuille(case)
+    return case
 
-    Measured 4.4 % (the near-wall layers carry the slip); with the no-slip plane at the
-    discrete-solution DELTA the error is 0.1 %.  At b = 10 DX the interface error is 5.8 %.
-    """
-    case = poiseuille_early
-    s = case["snaps"][-1]
-    e_if, e_eff = _poiseuille_errors(case, s)
+
+def test_poiseuille_early_time(poiseuille):
+    """B1 at t = 0.25 tau1, default wall, series with the wall at the interface: within 5 % of
+    v_max (measured 1.7 % at b = 10 DX, 0.8 % at 16; the paper's zero wall: 5.8 %, 4.4 %)."""
+    case = poiseuille
+    s = case["snaps"][0]
+    e_if, _ = _poiseuille_errors(case, s)
     sim = case["sim"]
-    _report("poiseuille early", t_over_tau1=s["t"] / case["tau1"], steps=s["steps"],
-            dt=s["dt0"], err_interface=e_if, err_effective=e_eff, wall_s=s["wall_s"],
-            mach=case["vmax"] / sim.eos.c)
     # regime: weakly compressible and viscous-limited step (checked, not assumed)
     assert case["vmax"] / sim.eos.c <= 0.05
     lim = sim.integrator.limits(sim)
     assert s["dt0"] == pytest.approx(min(lim.values()), rel=0.05)
     assert 0.2 <= s["t"] / case["tau1"] <= 0.3
     assert e_if < 0.05
-    assert e_eff < 0.01
     assert s["vy_max"] < 0.02 * case["vmax"]      # the flow stays unidirectional
     assert s["rho_dev"] < 0.01
-    _check_conservation(case["snaps"])
+    _check_conservation(case["snaps"][:1])
 
 
-@pytest.fixture(scope="module")
-def poiseuille_steady():
-    return _poiseuille_case(NB, [1.0, 6.0])
+def test_poiseuille_steady_state(poiseuille):
+    """B1 at t = tau1 and 6 tau1, default wall, wall at the interface: profile within 5 % of
+    v_max at both, steady mean F b^2/(12 nu) within 5 %.
 
-
-@pytest.mark.slow
-def test_poiseuille_steady_state_effective_wall(poiseuille_steady):
-    """B1 near steady state (t = tau1 and 6 tau1, b = 16 DX).
-
-    The simulation converges to the exact discrete steady solution (< 1 % of v_max); the
-    series with the no-slip plane at DELTA matches within 1 % at both times; the fitted
-    curvature gives the viscosity within 3 % and the fitted slip agrees with DELTA.
+    Measured at b = 10 DX: 2.2 % and 2.7 %, mean +3.7 %; at 16 DX: 1.0 %, 1.3 %, +1.6 %.  The
+    simulation converges to the exact discrete steady solution (< 1 %), whose fitted no-slip
+    plane (0.06 DX beyond the interface at b = 10, 0.04 at 16) it reproduces; the fitted
+    curvature gives the viscosity within 3 %.
     """
-    case = poiseuille_steady
+    case = poiseuille
     F, b = case["F"], case["b"]
-    y_d, v_d = discrete_steady(NB, n_wall_layers(H, DX), F=F)
+    for snap in case["snaps"][1:]:
+        e_if, _ = _poiseuille_errors(case, snap)
+        assert e_if < 0.05
     s = case["snaps"][-1]
-    for snap in case["snaps"]:
-        e_if, e_eff = _poiseuille_errors(case, snap)
-        _report("poiseuille", t_over_tau1=snap["t"] / case["tau1"], steps=snap["steps"],
-                err_interface=e_if, err_effective=e_eff, wall_s=snap["wall_s"])
-        assert e_eff < 0.01
-    assert np.max(np.abs(s["v"] - v_d)) / case["vmax"] < 0.01
+    assert s["t"] / case["tau1"] > 5.9
+    assert np.max(np.abs(s["v"] - case["v_discrete"])) / case["vmax"] < 0.01
     z, curv = parabola_zeros(s["y"], s["v"])
-    slip = 0.5 * (-z[0] + (z[1] - b))
+    slip = poiseuille_slip(s["y"], s["v"], b)
     mean = float(np.mean(s["v"]))
-    _report("poiseuille steady", slip_dx=slip / DX, delta_dx=case["delta"] / DX,
-            curvature_ratio=-curv * NU / F, mean_ratio=mean / (F * b**2 / (12 * NU)),
-            mean_ratio_effective=mean / (F * (b + 2 * case["delta"]) ** 3 / (12 * NU * b)))
+    _report(f"poiseuille steady b={case['nb']}dx", slip_dx=slip / DX,
+            delta_dx=case["delta"] / DX, curvature_ratio=-curv * NU / F,
+            mean_ratio=mean / (F * b**2 / (12 * NU)))
+    assert mean == pytest.approx(F * b**2 / (12 * NU), rel=0.05)
     assert -curv * NU / F == pytest.approx(1.0, abs=0.03)
-    assert slip == pytest.approx(case["delta"], abs=0.05 * DX)
-    assert mean == pytest.approx(F * (b + 2 * case["delta"]) ** 3 / (12 * NU * b), rel=0.01)
+    assert slip == pytest.approx(case["delta"], abs=0.02 * DX)
     _check_conservation(case["snaps"])
 
 
-@pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="zero-velocity wall particles: the no-slip plane is "
-                   "0.64 dx inside the wall, not at the interface (docs/walls_validation.md)")
-def test_poiseuille_steady_state_interface_wall(poiseuille_steady):
-    """B1 acceptance as specified: steady profile within 5 % of v_max and mean F b^2/(12 nu)
-    within 5 %, with the wall at the interface.  Measured at b = 16 DX: 16.6 % and +23.6 %."""
-    case = poiseuille_steady
-    s = case["snaps"][-1]
-    e_if, _ = _poiseuille_errors(case, s)
-    mean = float(np.mean(s["v"]))
-    assert e_if < 0.05
-    assert mean == pytest.approx(case["F"] * case["b"] ** 2 / (12 * NU), rel=0.05)
-
-
 # --------------------------------------------------------------------------------------------
-# B2: transient Couette flow
+# B2: transient Couette flow, default wall, wall at the interface
 # --------------------------------------------------------------------------------------------
-def _couette_case(nb, fractions):
+def _couette_case(nb, fractions, wall=None):
     b = nb * DX
     tau1 = b**2 / (math.pi**2 * NU)
-    sim, glo, _ = channel(nb, v_upper=V_REF)
+    sim, glo, _ = channel(nb, v_upper=V_REF, wall=wall)
     snaps = run_snapshots(sim, glo, nb, [f * tau1 for f in fractions])
-    # the moving wall particles keep their velocity (they are never integrated)
     ps = sim.particles
-    up = sim.solid_idx[ps.x[sim.solid_idx, 1] > nb * DX]
-    assert np.all(ps.v[up, 0] == V_REF) and np.all(ps.vest[up, 0] == V_REF)
-    return dict(sim=sim, b=b, tau1=tau1, snaps=snaps, delta=discrete_slip_couette(nb))
+    y_s = ps.x[sim.solid_idx, 1]
+    up, lo = sim.solid_idx[y_s > nb * DX], sim.solid_idx[y_s < 0]
+    # the wall particles keep the wall velocity (they are never integrated) ...
+    assert np.all(ps.v[up, 0] == V_REF) and np.all(ps.v[lo] == 0.0)
+    mode = sim.wall.no_slip
+    y_d, v_d = discrete_steady(nb, n_wall_layers(H, DX), v_hi=V_REF, no_slip=mode)
+    return dict(sim=sim, nb=nb, b=b, tau1=tau1, snaps=snaps, mode=mode, v_discrete=v_d,
+                delta=couette_slip(y_d, v_d, V_REF, b),
+                vest_lo=float(ps.vest[lo, 0].min()), vest_up=float(ps.vest[up, 0].max()))
 
 
 def _couette_errors(case, s):
@@ -355,47 +411,84 @@ def _couette_errors(case, s):
     return e_if, e_eff / V_REF
 
 
-@pytest.fixture(scope="module")
-def couette_mid():
-    return _couette_case(NB, [0.5])
+@pytest.fixture(scope="module", params=GAPS, ids=lambda nb: f"b{nb}")
+def couette(request):
+    case = _couette_case(request.param, C_TIMES)
+    assert case["mode"] == "extrapolated"
+    for s in case["snaps"]:
+        e_if, e_eff = _couette_errors(case, s)
+        _report(f"couette {case['mode']} b={case['nb']}dx", t_over_tau1=s["t"] / case["tau1"],
+                steps=s["steps"], err_interface=e_if, err_delta=e_eff,
+                err_discrete=np.max(np.abs(s["v"] - case["v_discrete"])) / V_REF,
+                wall_s=s["wall_s"])
+    return case
 
 
-def test_couette_intermediate_time_effective_wall(couette_mid):
-    """B2 at t = 0.5 tau1 (b = 16 DX): series with the no-slip planes at DELTA within 1 %
-    (measured 0.2 %)."""
-    case = couette_mid
-    s = case["snaps"][-1]
-    e_if, e_eff = _couette_errors(case, s)
-    _report("couette mid", t_over_tau1=s["t"] / case["tau1"], steps=s["steps"],
-            err_interface=e_if, err_effective=e_eff, wall_s=s["wall_s"])
-    assert e_eff < 0.01
+def test_couette_intermediate_time(couette):
+    """B2 at t = 0.5 tau1, default wall, series with the wall at the interface: within 5 % of
+    v0 (measured 1.4 % at b = 10 DX, 0.6 % at 16; the paper's zero wall: 15.8 %, 9.9 %)."""
+    case = couette
+    s = case["snaps"][0]
+    assert 0.45 <= s["t"] / case["tau1"] <= 0.55
+    e_if, _ = _couette_errors(case, s)
+    assert e_if < 0.05
     assert s["vy_max"] < 0.02 * V_REF
+    _check_conservation(case["snaps"][:1])
+
+
+def test_couette_steady_state(couette):
+    """B2 at t = 2 and 5 tau1, default wall, wall at the interface: within 5 % of v0
+    (measured 0.45 % and 0.15 % at b = 10 DX) and within 1 % of the exact discrete steady
+    solution, whose no-slip plane is at the interface to 0.005 DX.
+
+    The extrapolation is visibly at work: the ghost velocities behind the plates have the
+    opposite sign to the fluid's relative velocity (lower plate vest < 0, upper > v0).
+    """
+    case = couette
+    for s in case["snaps"][1:]:
+        e_if, _ = _couette_errors(case, s)
+        assert e_if < 0.05
+    s = case["snaps"][-1]
+    assert np.max(np.abs(s["v"] - case["v_discrete"])) / V_REF < 0.01
+    slip = couette_slip(s["y"], s["v"], V_REF, case["b"])
+    _report(f"couette steady b={case['nb']}dx", slip_dx=slip / DX, delta_dx=case["delta"] / DX,
+            vest_lo=case["vest_lo"], vest_up=case["vest_up"])
+    assert abs(slip) < 0.02 * DX
+    assert case["vest_lo"] < 0.0 and case["vest_up"] > V_REF
     _check_conservation(case["snaps"])
 
 
-@pytest.mark.xfail(strict=True, reason="zero-velocity wall particles: the no-slip plane is "
-                   "0.64 dx inside the wall, not at the interface (docs/walls_validation.md)")
-def test_couette_intermediate_time_interface_wall(couette_mid):
-    """B2 acceptance as specified, wall at the interface: within 5 % of v0 at t = 0.5 tau1.
-    Measured 9.9 % (the first fluid layer next to the moving plate lags the series)."""
-    e_if, _ = _couette_errors(couette_mid, couette_mid["snaps"][-1])
-    assert e_if < 0.05
+# --------------------------------------------------------------------------------------------
+# the paper's wall: no-slip plane inside the wall (a regression of a known property)
+# --------------------------------------------------------------------------------------------
+def test_zero_wall_no_slip_plane_inside_the_wall():
+    """no_slip="zero" (solids carry the wall velocity, Shigorina et al. 2019), b = 10 DX,
+    Poiseuille to 6 tau1: the simulated no-slip plane is where the discrete steady solution
+    puts it, DELTA = 0.648 DX beyond each interface (measured 0.649).
 
-
-@pytest.mark.slow
-def test_couette_steady_state():
-    """B2 at t = 5 tau1 (b = 16 DX): within 5 % of v0 with the wall at the interface (the
-    steady error is DELTA/(b + 2 DELTA) = 3.6 %; it would be 5.7 % at b = 10 DX) and within
-    1 % with the no-slip planes at DELTA."""
-    case = _couette_case(NB, [2.0, 5.0])
-    for s in case["snaps"]:
-        e_if, e_eff = _couette_errors(case, s)
-        _report("couette", t_over_tau1=s["t"] / case["tau1"], steps=s["steps"],
-                err_interface=e_if, err_effective=e_eff, wall_s=s["wall_s"])
-        assert e_eff < 0.01
-    assert e_if < 0.05
-    y_d, v_d = discrete_steady(NB, n_wall_layers(H, DX), v_hi=V_REF)
-    assert np.max(np.abs(case["snaps"][-1]["v"] - v_d)) / V_REF < 0.01
+    Not an accuracy pass/fail: it documents that with this wall the no-slip planes are
+    b + 2 DELTA = b + 1.3 DX apart (flux x1.40 at b = 10 DX).  With the no-slip planes at DELTA
+    the series matches within 1 % of v_max at every time; with the wall at the interface it is
+    off by 27 %.
+    """
+    case = _poiseuille_case(NB, P_TIMES, wall=ProximityRatioWall(no_slip="zero"))
+    assert case["mode"] == "zero"
+    _report_poiseuille(case)
+    F, b, d = case["F"], case["b"], case["delta"]
+    s = case["snaps"][-1]
+    slip = poiseuille_slip(s["y"], s["v"], b)
+    mean = float(np.mean(s["v"]))
+    _report("poiseuille steady zero wall", slip_dx=slip / DX, delta_dx=d / DX,
+            mean_ratio=mean / (F * b**2 / (12 * NU)),
+            mean_ratio_discrete=float(np.mean(case["v_discrete"])) / (F * b**2 / (12 * NU)))
+    assert d / DX == pytest.approx(0.648, abs=0.005)
+    assert slip == pytest.approx(d, abs=0.02 * DX)
+    for snap in case["snaps"]:
+        assert _poiseuille_errors(case, snap)[1] < 0.01
+    assert np.max(np.abs(s["v"] - case["v_discrete"])) / case["vmax"] < 0.015
+    # flux x1.40 of the parallel-plate value, as the discrete steady state says (the slowest
+    # mode decays on (b + 2 DELTA)^2/(pi^2 nu) = 1.28 tau1: 6 tau1 is ~1 % short of it)
+    assert mean == pytest.approx(float(np.mean(case["v_discrete"])), rel=0.015)
     _check_conservation(case["snaps"])
 
 

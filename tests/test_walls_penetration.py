@@ -10,9 +10,13 @@ proximity ratio is phi = 0.5 at z = 0 and 0.28 at z = -DX/2 (physics.md §6), so
 criterion (phi < 0.5) already calls a particle at -0.1 DX "crossed", and the bounce-back
 (Eq 19) only acts *after* the step that took it there.  A particle that reaches the first solid
 layer's plane, by contrast, has moved between the solid particles: that is penetration by any
-definition.  The deepest excursion measured with the proximity-ratio wall is 0.12 DX at 1 m/s
-and 0.19 DX at 2 m/s, well inside the tolerance; the plain particle wall lets particles through
-to 2.5-3.8 DX, i.e. right through the three layers (docs/walls_validation.md).
+definition.  The deepest excursion measured with the proximity-ratio wall is 0.11 DX at 1 m/s
+and 0.16 DX at 2 m/s, well inside the tolerance; the plain particle wall lets particles through
+to 3.0-3.7 DX, i.e. right through the three layers (docs/walls_validation.md).
+
+The walls have their default ``no_slip="extrapolated"`` (ghost velocities in the viscous term)
+unless a test says otherwise; the bounce-back and the no-penetration result do not depend on
+it (the paper's ``no_slip="zero"`` is checked in a slow test).
 
 The drop is relaxed first (damped for 1.5 ms): a drop cut from the cubic lattice releases
 pairwise-force energy and moves at ~1.5 m/s internally, more than the impact speed.
@@ -94,7 +98,7 @@ def relaxed_drop():
     return x[np.argsort(ps.id)]
 
 
-def impact(drop, wall, speed, t_end, nxy=26, solid_pressure="clamp"):
+def impact(drop, wall, speed, t_end, nxy=26, solid_pressure="clamp", no_slip=None):
     """Throw the relaxed drop at the plate at `speed` [m/s]; track every step.
 
     The drop starts with its lowest particle h + 0.1 DX above the interface (just out of
@@ -108,8 +112,8 @@ def impact(drop, wall, speed, t_end, nxy=26, solid_pressure="clamp"):
     ps.add(x, MASS, pf.FLUID, v=np.array([0.0, 0.0, -speed]))
     dom = pf.Domain([0, 0, -(layers + 2) * DX], [L, L, x[:, 2].max() + 20 * DX],
                     (True, True, False))
-    w = (RecordingProximityWall(solid_pressure=solid_pressure) if wall == "proximity"
-         else PlainParticleWall(solid_pressure=solid_pressure))
+    kw = dict(solid_pressure=solid_pressure) | ({} if no_slip is None else {"no_slip": no_slip})
+    w = RecordingProximityWall(**kw) if wall == "proximity" else PlainParticleWall(**kw)
     sim = pf.Simulation(ps, dom, pf.WendlandC2(h=H), pf.Tait(rho0=RHO0, c=C), mu=MU,
                         force=_force(), wall=w, dx=DX, n_threads=1)
     sim.attach()
@@ -134,10 +138,10 @@ def impact(drop, wall, speed, t_end, nxy=26, solid_pressure="clamp"):
         count_ok=len(fi) == n0,
         spread=float(np.max(np.hypot(xf[:, 0] - L / 2, xf[:, 1] - L / 2))),
         vz_mean=float(vf[:, 2].mean()), zcm=float(xf[:, 2].mean()),
-        n_bounced=getattr(sim.wall, "n_bounced", None),
+        n_bounced=getattr(sim.wall, "n_bounced", None), no_slip=sim.wall.no_slip,
         bounce_z=np.array(getattr(sim.wall, "bounce_z", [])),
     )
-    print(f"[walls] impact {wall} v={speed} m/s {solid_pressure}: max depth "
+    print(f"[walls] impact {wall} v={speed} m/s {solid_pressure} {sim.wall.no_slip}: max depth "
           f"{rec['depth'] / DX:.3f} dx, max inside {rec['n_inside']} "
           f"(steps with any: {rec['steps_inside']}), bounced {rec['n_bounced']}, spread "
           f"{rec['spread'] / DX:.2f} dx, zcm {rec['zcm'] / DX:.2f} dx, vz_mean "
@@ -162,8 +166,10 @@ def _assert_no_penetration(rec):
 
 
 def test_proximity_wall_stops_droplet_impact(relaxed_drop):
-    """Drop R = 6 DX at 1 m/s (We = 33), 2.5 ms: no particle ever inside the wall."""
-    _assert_no_penetration(impact(relaxed_drop, "proximity", 1.0, 2.5e-3))
+    """Drop R = 6 DX at 1 m/s (We = 33), 2.5 ms, default wall: no particle ever inside it."""
+    rec = impact(relaxed_drop, "proximity", 1.0, 2.5e-3)
+    assert rec["no_slip"] == "extrapolated"        # the default
+    _assert_no_penetration(rec)
 
 
 @pytest.mark.slow
@@ -184,10 +190,16 @@ def test_impact_solid_pressure_modes(relaxed_drop, mode):
     _assert_no_penetration(impact(relaxed_drop, "proximity", 1.0, 3e-3, solid_pressure=mode))
 
 
+@pytest.mark.slow
+def test_impact_zero_no_slip(relaxed_drop):
+    """The paper's wall velocity (no_slip="zero") keeps the drop out as well, 2.5 ms at 1 m/s."""
+    _assert_no_penetration(impact(relaxed_drop, "proximity", 1.0, 2.5e-3, no_slip="zero"))
+
+
 # --------------------------------------------------------------------------------------------
 # no false bounce-back for fluid resting on the wall (thin film, contact line)
 # --------------------------------------------------------------------------------------------
-def resting(kind, t_relax=2e-3, t_quiet=1e-3, guard=0.5):
+def resting(kind, t_relax=2e-3, t_quiet=1e-3, guard=0.5, no_slip=None):
     """Fluid placed on the wall at rest, relaxed (damped) t_relax, then a quiet undamped run.
 
     kind "film": a monolayer (10 x 10 DX, periodic) at DX/2 above the interface, the
@@ -207,7 +219,8 @@ def resting(kind, t_relax=2e-3, t_quiet=1e-3, guard=0.5):
     ps = pf.ParticleSet.from_arrays(solid, MASS, pf.SOLID)
     ps.add(fluid, MASS, pf.FLUID)
     dom = pf.Domain([0, 0, -(layers + 2) * DX], [L, L, 30 * DX], (True, True, False))
-    wall = RecordingProximityWall(guard_solid_fraction=guard)
+    wall = RecordingProximityWall(guard_solid_fraction=guard,
+                                  **({} if no_slip is None else {"no_slip": no_slip}))
     sim = pf.Simulation(ps, dom, pf.WendlandC2(h=H), pf.Tait(rho0=RHO0, c=C), mu=MU,
                         force=_force(), wall=wall, dx=DX, n_threads=1)
     state = {"damp": True}
@@ -233,9 +246,9 @@ def resting(kind, t_relax=2e-3, t_quiet=1e-3, guard=0.5):
     out = dict(bounced=sim.wall.n_bounced - nb0, steps=sim.step - s0, zmin=zmin[0],
                phimin=phimin[0], v50=float(np.median(v)), vmax=float(v.max()),
                mass_ok=sim.total_mass() == m0, count_ok=len(fi) == n0,
-               wall_s=time.perf_counter() - t0, n=len(fi))
-    print(f"[walls] resting {kind} guard={guard}: bounced {out['bounced']} in {out['steps']} "
-          f"steps, zmin {out['zmin'] / DX:.3f} dx, phi_min {out['phimin']:.3f}, "
+               wall_s=time.perf_counter() - t0, n=len(fi), no_slip=sim.wall.no_slip)
+    print(f"[walls] resting {kind} guard={guard} {sim.wall.no_slip}: bounced {out['bounced']} in "
+          f"{out['steps']} steps, zmin {out['zmin'] / DX:.3f} dx, phi_min {out['phimin']:.3f}, "
           f"|v| median {out['v50']:.3f} max {out['vmax']:.3f} m/s, N={out['n']}")
     return out
 
@@ -249,6 +262,7 @@ def test_no_false_bounce_at_rest(kind):
     it every film particle bounces every step, see the doc).
     """
     r = resting(kind)
+    assert r["no_slip"] == "extrapolated"          # the default
     assert r["mass_ok"] and r["count_ok"]
     assert r["v50"] < 0.1                          # "at rest": thermal jitter only
     assert r["zmin"] > -0.05 * DX                  # nothing crossed the interface ...

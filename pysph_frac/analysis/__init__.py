@@ -1,10 +1,28 @@
-"""Post-processing: mechanical stress, surface tension, droplet shape and contact angle."""
+"""Post-processing: mechanical stress and surface tension, front tracking, fingers."""
 
-from .stress import (
-    droplet_state,
-    pair_virial,
-    particle_pressure,
-    slab_surface_tension,
+from .fingers import Fingertip, fingertips, fluid_clusters, tip_length_eq35, tip_length_model
+from .front import (
+    FrontStatistics,
+    FrontTracker,
+    PowerLawFit,
+    critical_flux,
+    front_depths,
+    front_statistics,
+    is_stable,
+    load_front_csv,
+    normalised_velocity,
+    power_law_fit,
+    saturated_conductivity,
+    scaled_velocity,
+    section_velocities,
+    specific_discharge,
 )
+from .stress import droplet_state, pair_virial, particle_pressure, slab_surface_tension
 
-__all__ = ["pair_virial", "particle_pressure", "slab_surface_tension", "droplet_state"]
+__all__ = [
+    "FrontStatistics", "FrontTracker", "PowerLawFit", "critical_flux", "front_depths",
+    "front_statistics", "is_stable", "load_front_csv", "normalised_velocity", "power_law_fit",
+    "saturated_conductivity", "scaled_velocity", "section_velocities", "specific_discharge",
+    "Fingertip", "fingertips", "fluid_clusters", "tip_length_eq35", "tip_length_model",
+    "droplet_state", "pair_virial", "particle_pressure", "slab_surface_tension",
+]

@@ -159,11 +159,12 @@ class Fingertip:
     cluster : int
         Cluster label (see :func:`fluid_clusters`).
     section : int
-        Strip (of the front tracking) that holds the leading particle.
+        Strip (of the front tracking) that holds ``lateral``.
     front_depth : float
         Depth of the leading particle below the inlet [m].
     lateral : float
-        Position of the leading particle across the width [m].
+        Mean position across the width of the leading slab's particles [m] (circular mean
+        when periodic), measured from x0.
     length : float
         L_tip [m] (see :func:`fingertips`).
     width : float
@@ -212,12 +213,12 @@ def fingertips(x: np.ndarray, *, dx: float, z_inlet: float, width: float, x0: fl
        separately. Clusters of fewer than `min_particles` are dropped.
     2. For each finger, the cross-sectional area of fluid
        :math:`A(s) = n(s)\,V_p/\Delta s` is tabulated in slabs of thickness Δs = `bin_size`
-       (default 2 dx) going back from its leading particle (:math:`V_p = dx^3`, the volume of
-       a particle).
+       (default 2 dx) going back from its front surface, dx/2 ahead of the leading particle
+       (:math:`V_p = dx^3`, the volume of a particle).
     3. Walking back from the front, the tip ends at the first slab where
        :math:`A(s) < \text{threshold}\cdot\max_{s'\le s} A(s')`: the finger *narrows* behind
        its saturated tip (a neck, or the trailing meniscus of a slug). :math:`L_{tip}` is the
-       distance from the leading particle to the start of that slab (``necked = True``). With
+       distance from the front surface to the start of that slab (``necked = True``). With
        no neck, :math:`L_{tip}` is the whole length of the finger, or `max_length` if that is
        reached first (e.g. a flat front fed by the inlet); such fingers (``necked = False``)
        are best left out of a Fig 8 comparison. ``detached`` marks fingers that do not reach
@@ -273,7 +274,9 @@ def fingertips(x: np.ndarray, *, dx: float, z_inlet: float, width: float, x0: fl
             break  # labels are sorted by size
         dep = depth[members]
         front = float(dep.max())
-        back = front - dep  # distance behind the leading particle, >= 0
+        # distance behind the front surface (the leading particle's face, dx/2 ahead of it);
+        # on a lattice the slab edges then fall between particle layers
+        back = front + 0.5 * dx - dep
         nb = int(math.floor(back.max() / ds)) + 1
         counts = np.bincount(np.minimum((back / ds).astype(np.int64), nb - 1), minlength=nb)
         area = counts * vol / ds
@@ -290,12 +293,17 @@ def fingertips(x: np.ndarray, *, dx: float, z_inlet: float, width: float, x0: fl
             length = end * ds if necked else float(max_length)  # type: ignore[arg-type]
             tip = members[back < length]
         else:  # no neck: the whole finger (a slug, or a tongue hanging from the inlet)
-            length = float(back.max())
+            length = float(back.max()) + 0.5 * dx
             tip = members
         detached = not attached
-        lead = members[int(np.argmax(dep))]
-        u = x[lead, width_axis] - x0
-        u = float(np.mod(u, width)) if periodic else float(u)
+        lead = members[back < ds]  # the leading slab
+        u_lead = x[lead, width_axis] - x0
+        if periodic:  # circular mean across the periodic width
+            ang = 2.0 * np.pi * u_lead / width
+            u = float(np.mod(np.arctan2(np.sin(ang).mean(), np.cos(ang).mean())
+                             / (2.0 * np.pi) * width, width))
+        else:
+            u = float(u_lead.mean())
         section = min(int(u / width * n_sections), n_sections - 1)
         vel = math.nan
         if v is not None and len(tip):

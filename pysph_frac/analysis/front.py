@@ -137,8 +137,9 @@ class FrontTracker(Reporter):
 
     Restart: :meth:`state` stores the number of rows written; after :meth:`restore` the next
     :meth:`start` keeps only those rows of the existing file (rows written after the
-    checkpoint are dropped), so the resumed file is the one an uninterrupted run writes.
-    A fresh tracker (nothing restored) starts a new file.
+    checkpoint are dropped) and, if a report was due at the checkpoint's step (the checkpoint
+    reporter ran first), writes it from the restored state; so the resumed file is the one
+    an uninterrupted run writes. A fresh tracker (nothing restored) starts a new file.
 
     Parameters
     ----------
@@ -221,7 +222,14 @@ class FrontTracker(Reporter):
             self.rows = [r for r in rows[:keep] if r[0] <= sim.time + tol]
             self._restored_rows = None
             self._write()
-        elif self.index == 0:
+            write_json_atomic(self.out_dir / FRONT_META, self.meta())
+            # A checkpoint written by a reporter placed before this one, at a step where both
+            # fire, holds this tracker's state from before its report of that step: report
+            # the restored state now, as the uninterrupted run did.
+            if self.due(sim) and (not self.rows or self.rows[-1][0] < sim.time):
+                self._fire(sim)
+            return
+        if self.index == 0:
             self.rows = []
         write_json_atomic(self.out_dir / FRONT_META, self.meta())
         super().start(sim, t_end, stop_step)
@@ -323,15 +331,19 @@ def section_velocities(times: Sequence[float] | np.ndarray, depths: np.ndarray,
         (at least two).
 
     Why ``"arrival"`` is the default: it is what "averaged over the run" amounts to without
-    its artefacts. Once the front reaches the outlet :math:`z_i` can only stall or drop
-    (particles are deleted there), which would bias any average that runs to the end of the
-    simulation towards zero; the window stops at `end_depth`. A detached droplet that drifts
-    into the next strip or leaves the domain makes the raw :math:`z_i(t)` jump back, which
-    adds large negative increments to ``"increments"``; the running maximum ignores it. Its
-    result does not depend on the sampling interval (``"increments"`` weights short and long
-    intervals alike) and it needs only the window ends, not a straight :math:`z(t)`.
-    ``"lsq"`` uses every sample and so is the least sensitive to sampling noise of a front
-    that advances steadily, but it follows the raw series (negative jumps included).
+    its artefacts. The increments of Eq 24 telescope, so for uniform sampling
+    ``"increments"`` is just the raw net displacement between the first and last sample of
+    the window over its duration: its value depends on where the raw series happens to be at
+    those two samples (a detached droplet that has just drifted into the next strip or left
+    the domain makes :math:`z_i` jump back) and on the sampling interval (the crossing of
+    `end_depth` is resolved only to one interval). ``"arrival"`` interpolates the crossing
+    times and uses the running maximum, which never recedes, and needs no uniform sampling.
+    In every method the window stops at `end_depth`: after the front reaches the outlet,
+    :math:`z_i` stalls (particles are deleted there), which would bias an average taken to
+    the end of the run towards zero. Set `end_depth` somewhat above the outlet (the deepest
+    particle never quite reaches it). ``"lsq"`` uses every sample and so is the least
+    sensitive to sampling noise of a front that advances steadily, but it follows the raw
+    series and assumes a straight :math:`z_i(t)`.
 
     A strip whose front stalls gets :math:`v \approx 0` from every method; a strip that
     never holds fluid (all NaN), or whose front never reaches `start_depth` inside the window,

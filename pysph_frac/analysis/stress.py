@@ -59,6 +59,53 @@ def pair_virial(sim: Any, include_pressure: bool = True,
     return out
 
 
+def _pair_forces(sim: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(i, j, r_ij, f_ij) for every (i, j) row entry with r < h: f_ij is the
+    conservative force on i from j [N] (pressure + pairwise force)."""
+    ps = sim.particles
+    i, j, d, r = _fluid_pairs(sim)
+    coef = -ps.m[i] * ps.m[j] * (ps.p[i] / ps.rho[i] ** 2 + ps.p[j] / ps.rho[j] ** 2) \
+        * sim.kernel.fr(r)
+    if sim.force is not None:
+        s = sim.force.strength_matrix()[ps.phase[i], ps.phase[j]]
+        coef += s * sim.force.shape(r, sim.h) / np.maximum(r, 1e-300)
+    return i, j, d, coef[:, None] * d
+
+
+def ball_pressure(sim: Any, center: np.ndarray, radii: np.ndarray) -> np.ndarray:
+    r"""Irving-Kirkwood mechanical pressure averaged over balls of the given radii [Pa].
+
+    Each pair contributes :math:`\tfrac12\,\mathbf f_{ij}\cdot\mathbf r_{ij}` times
+    the fraction of the segment x_j→x_i that lies inside the ball (the exact
+    volume average of the IK stress with a sharp window), plus the kinetic term of
+    the particles inside.  Unlike a per-particle average this has no boundary
+    artefact at the ball surface; by the divergence theorem it equals the mean
+    radial pressure on the sphere of that radius, so for a drop at rest
+    :math:`p(r_c)` is flat in r_c inside a fluid core.  Fluid pairs only.
+    """
+    ps = sim.particles
+    i, j, d, f = _pair_forces(sim)
+    c = np.asarray(center, dtype=float)
+    xj = ps.x[i] - d - c          # segment start (j), unwrapped next to i
+    fr = np.einsum("ij,ij->i", f, d)
+    a = np.einsum("ij,ij->i", d, d)
+    b = 2.0 * np.einsum("ij,ij->i", xj, d)
+    c0 = np.einsum("ij,ij->i", xj, xj)
+    fl = ps.phase == FLUID
+    xr = np.linalg.norm(ps.x - c, axis=1)
+    ke = ps.m * np.einsum("ij,ij->i", ps.v, ps.v)
+    out = np.empty(len(radii))
+    for k, rc in enumerate(np.atleast_1d(radii)):
+        disc = b * b - 4.0 * a * (c0 - rc * rc)
+        sq = np.sqrt(np.maximum(disc, 0.0))
+        t1 = np.clip((-b - sq) / (2.0 * a), 0.0, 1.0)
+        t2 = np.clip((-b + sq) / (2.0 * a), 0.0, 1.0)
+        frac = np.where(disc > 0, t2 - t1, 0.0)
+        vir = 0.5 * np.sum(frac * fr) + np.sum(ke[fl & (xr < rc)])
+        out[k] = vir / (3.0 * (4.0 / 3.0) * np.pi * rc**3)
+    return out
+
+
 def particle_pressure(sim: Any) -> np.ndarray:
     """Mechanical pressure tr(W_i)/(3 V_i) [Pa] per particle (0 for solids)."""
     ps = sim.particles

@@ -1,0 +1,352 @@
+"""Sweeps: case expansion and naming, presets, skip-if-done, resume, Tables 1 and 2, CLI.
+
+No simulation runs here: a fake runner writes the front.csv of a front advancing at a known
+speed per section, so the assembled tables have analytic answers.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import logging
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pysph_frac.analysis.front import FRONT_CSV
+from pysph_frac.sweep import (
+    DONE,
+    NICHOLL_GLASS_2005,
+    PAPER_TABLE1,
+    PAPER_TABLE2,
+    SweepError,
+    assemble_tables,
+    case_name,
+    load_sweep,
+    paper_column,
+    run_sweep,
+    sweep_from_dict,
+)
+
+REPO = Path(__file__).resolve().parents[1]
+SHARED = REPO.parent / "shared" / "data"
+
+SWEEP = """\
+base = "scene.toml"
+
+[vary]
+"injection.Q" = [4e-6, 2e-5, 1e-4, 5e-4]
+"fracture.roughness" = ["smooth", "D10"]
+
+[overrides]
+"output.vtu_every" = 0.0
+
+[roughness.D10]
+"fracture.roughness" = "self_affine"
+"fracture.rough_D" = 0.01
+"fracture.hurst" = 0.75
+"fracture.seed" = 1
+
+[Q."4e-06"]
+"run.t_end" = 2.0
+
+[analysis]
+end_depth = 0.27
+
+[table]
+aperture = 0.002
+width = 0.1
+"""
+
+B, D = 0.002, 0.1
+SPEED = {"smooth": 1.0, "D10": 0.8}  # v = SPEED * sqrt(q) m/s, with a spread over sections
+
+
+def write_sweep(tmp_path: Path, text: str = SWEEP) -> Path:
+    (tmp_path / "scene.toml").write_text("# not read by the fake runner\n")
+    p = tmp_path / "study.toml"
+    p.write_text(text)
+    return p
+
+
+def section_speeds(case):
+    q = case.values["injection.Q"] / (B * D)
+    v0 = SPEED[case.labels["fracture.roughness"]] * math.sqrt(q)
+    return v0 * (1.0 + 0.1 * np.linspace(-1, 1, 20))  # mean v0, sd known
+
+
+class FakeRunner:
+    """Writes front.csv (fronts at constant speed) and records the calls."""
+
+    def __init__(self, fail=()):
+        self.calls = []
+        self.fail = set(fail)
+
+    def __call__(self, case, out_dir, threads):
+        self.calls.append((case.name, threads))
+        if case.name in self.fail:
+            raise RuntimeError("boom")
+        v = section_speeds(case)
+        t = np.linspace(0.0, 0.3 / v.min(), 200)
+        z = np.minimum(np.outer(t, v), 0.3 - 1e-4)
+        with open(out_dir / FRONT_CSV, "w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(["time_s"] + [f"depth_{i}" for i in range(20)])
+            for ti, zi in zip(t, z, strict=True):
+                w.writerow([repr(float(ti)), *(repr(float(v)) for v in zi)])
+
+
+def no_validate(case):
+    return None
+
+
+def test_expansion_names_and_presets(tmp_path):
+    sw = load_sweep(write_sweep(tmp_path))
+    assert sw.base == tmp_path / "scene.toml"
+    assert sw.name == "study"
+    cases = sw.cases
+    assert [c.name for c in cases] == [
+        "Q=4e-06_roughness=smooth", "Q=4e-06_roughness=D10",
+        "Q=2e-05_roughness=smooth", "Q=2e-05_roughness=D10",
+        "Q=0.0001_roughness=smooth", "Q=0.0001_roughness=D10",
+        "Q=0.0005_roughness=smooth", "Q=0.0005_roughness=D10"]
+    c0, c1 = cases[0], cases[1]
+    # a string without a preset sets the key itself; with a preset, only the preset's keys
+    assert c0.overrides == {"output.vtu_every": 0.0, "injection.Q": 4e-6,
+                            "fracture.roughness": "smooth", "run.t_end": 2.0}
+    assert c1.overrides == {"output.vtu_every": 0.0, "injection.Q": 4e-6, "run.t_end": 2.0,
+                            "fracture.roughness": "self_affine", "fracture.rough_D": 0.01,
+                            "fracture.hurst": 0.75, "fracture.seed": 1}
+    assert "run.t_end" not in cases[2].overrides
+    assert sw.row_key == "injection.Q" and sw.column_keys == ["fracture.roughness"]
+    # deterministic, filesystem-safe names; clashing short names use the full key
+    assert case_name({"a.x": 1.5, "b.x": "p/q r"}) == "a.x=1.5_b.x=p-q-r"
+    assert case_name({"run.flag": True, "fracture.seed": 3}) == "flag=true_seed=3"
+    # nested preset tables and [presets.<group>] work too
+    sw2 = sweep_from_dict({"base": "s.toml", "vary": {"fracture.roughness": ["D20"]},
+                           "presets": {"fracture.roughness": {"D20": {"fracture": {
+                               "rough_D": 0.02}}}}})
+    assert sw2.cases[0].overrides == {"fracture.rough_D": 0.02}
+
+
+def test_sweep_file_errors_are_all_reported(tmp_path):
+    with pytest.raises(SweepError) as e:
+        sweep_from_dict({"vary": {"Q": [], "fracture.seed": [1, 1]},
+                         "analysis": {"method": "x", "bogus": 1},
+                         "table": {"rows": "nope", "aperture": -1}, "stray": 3})
+    msg = str(e.value)
+    for part in ("base: missing", "vary.Q", "repeated value", "analysis.method",
+                 "analysis.bogus", "table.rows", "table.aperture", "stray"):
+        assert part in msg, part
+    with pytest.raises(SweepError, match="same label 1e-06"):
+        sweep_from_dict({"base": "s.toml", "vary": {"a.q": [1e-6, 1.0000001e-6]}})
+    with pytest.raises(SweepError, match="same folder name"):
+        sweep_from_dict({"base": "s.toml", "vary": {"a.q": ["p/q", "p-q"]}})
+    with pytest.raises(SweepError, match="TOML syntax"):
+        load_sweep(write_sweep(tmp_path, "base = \n"))
+
+
+def test_run_skip_done_resume_and_tables(tmp_path):
+    sw = load_sweep(write_sweep(tmp_path))
+    out = tmp_path / "out"
+    runner = FakeRunner(fail={"Q=0.0005_roughness=D10"})
+    lines = []
+    st = run_sweep(sw, out, 4, runner=runner, validate=no_validate, echo=lines.append)
+    assert len(runner.calls) == 8 and all(th == 4 for _, th in runner.calls)
+    assert st["Q=0.0005_roughness=D10"] == "failed"
+    assert sum(v == "ran" for v in st.values()) == 7
+    done = json.loads((out / "Q=2e-05_roughness=smooth" / DONE).read_text())
+    case = sw.cases[2]
+    v = section_speeds(case)
+    assert done["front"]["v_mean"] == pytest.approx(v.mean(), rel=1e-9)
+    assert done["front"]["v_std"] == pytest.approx(v.std(), rel=1e-9)
+    assert done["front"]["n"] == 20 and done["front"]["end_depth"] == 0.27
+    assert done["values"] == {"injection.Q": 2e-5, "fracture.roughness": "smooth"}
+    assert not (out / "Q=0.0005_roughness=D10" / DONE).exists()
+    manifest = json.loads((out / "sweep.json").read_text())
+    assert len(manifest["cases"]) == 8 and manifest["row_key"] == "injection.Q"
+
+    # rerun: finished cases are skipped, the failed one is run again
+    runner2 = FakeRunner()
+    st2 = run_sweep(sw, out, None, runner=runner2, validate=no_validate, echo=lines.append)
+    assert [c for c, _ in runner2.calls] == ["Q=0.0005_roughness=D10"]
+    assert st2["Q=0.0005_roughness=D10"] == "ran"
+    assert sum(v == "done" for v in st2.values()) == 7
+
+    # dry run writes nothing and reports the status
+    (out / "Q=4e-06_roughness=smooth" / DONE).unlink()
+    (out / "Q=4e-06_roughness=smooth" / "checkpoint_000000010.h5").write_bytes(b"")
+    runner3 = FakeRunner()
+    st3 = run_sweep(sw, out, None, dry_run=True, runner=runner3, validate=no_validate,
+                    echo=lines.append)
+    assert runner3.calls == [] and st3["Q=4e-06_roughness=smooth"] == "partial"
+    assert not (out / "Q=4e-06_roughness=smooth" / DONE).exists()
+    assert any("partial" in ln for ln in lines)
+
+    # Table 1: rows Q, v_mean and sd per roughness, paper columns beside
+    with open(out / "table1.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert [float(r["Q_m3_per_s"]) for r in rows] == [4e-6, 2e-5, 1e-4, 5e-4]
+    r = rows[1]
+    assert float(r["smooth_v_mean"]) == pytest.approx(math.sqrt(0.1), rel=1e-9)
+    assert float(r["D10_v_mean"]) == pytest.approx(0.8 * math.sqrt(0.1), rel=1e-9)
+    assert float(r["smooth_sd"]) == pytest.approx(section_speeds(case).std(), rel=1e-9)
+    assert float(r["paper_smooth_v_mean"]) == 0.41 and float(r["paper_smooth_sd"]) == 0.0291
+    assert float(r["paper_D10_v_mean"]) == 0.36 and float(r["paper_D10_sd"]) == 0.0433
+    assert float(rows[3]["paper_smooth_v_mean"]) == 2.53
+    md = (out / "table1.md").read_text()
+    assert "| Q (m³/s) | q (m/s) | smooth v̄ (m/s) | smooth σ_v (m/s) | D10 v̄ (m/s)" in md
+    assert float(rows[3]["q_m_per_s"]) == pytest.approx(2.5)
+    assert float(rows[3]["paper_Q_m3_per_s"]) == 5e-4
+    assert "(0.41)" in md and "(0.0433)" in md
+
+    # Table 2: q = Q/(b d), v* = v/b; the fit recovers p = 0.5 exactly
+    with open(out / "table2.csv") as f:
+        rows2 = list(csv.DictReader(f))
+    assert [float(r["q_m_per_s"]) for r in rows2] == pytest.approx([0.02, 0.1, 0.5, 2.5])
+    assert float(rows2[0]["smooth_vstar"]) == pytest.approx(math.sqrt(0.02) / B, rel=1e-9)
+    assert float(rows2[0]["paper_smooth_vstar"]) == 76.0
+    assert float(rows2[3]["paper_D10_vstar"]) == 1200.0
+    fits = json.loads((out / "fits.json").read_text())
+    assert fits["columns"]["smooth"]["sim"]["p"] == pytest.approx(0.5, abs=1e-9)
+    assert fits["columns"]["D10"]["sim"]["p"] == pytest.approx(0.5, abs=1e-9)
+    assert fits["columns"]["D10"]["sim"]["prefactor"] == pytest.approx(0.8 / B, rel=1e-9)
+    assert fits["nicholl_glass_2005"]["p"] == pytest.approx(0.48, abs=0.01)
+    assert "Power law" in (out / "table2.md").read_text()
+
+    # report-only recomputes from front.csv with changed analysis settings
+    sw.analysis["method"] = "lsq"
+    st4 = run_sweep(sw, out, report_only=True, runner=runner3, validate=no_validate)
+    assert runner3.calls == [] and st4["Q=2e-05_roughness=smooth"] == "done"
+    w = assemble_tables(sw, out)
+    assert set(w) == {"table1.csv", "table1.md", "table2.csv", "table2.md", "fits.json"}
+
+
+def test_validation_happens_before_any_run(tmp_path):
+    sw = load_sweep(write_sweep(tmp_path))
+    runner = FakeRunner()
+
+    def validate(case):
+        if case.labels["fracture.roughness"] == "D10":
+            raise ValueError("fracture.rough_D: bad")
+
+    with pytest.raises(SweepError) as e:
+        run_sweep(sw, tmp_path / "out", runner=runner, validate=validate)
+    assert runner.calls == [] and str(e.value).count("fracture.rough_D: bad") == 4
+
+
+def test_paper_constants_match_shared_data():
+    assert paper_column("smooth") == "smooth" and paper_column("rough_D20") == "D20"
+    assert paper_column("foo") is None and paper_column("foo", {"foo": "D10"}) == "D10"
+    p1, p2 = SHARED / "paper_table1.csv", SHARED / "paper_table2.csv"
+    if not (p1.exists() and p2.exists()):
+        pytest.skip("shared/data not available")
+    a = np.genfromtxt(p1, delimiter=",", comments="#", skip_header=3)
+    np.testing.assert_allclose(a[:, 0], PAPER_TABLE1["Q"])
+    for j, col in enumerate(("smooth", "D10", "D20")):
+        np.testing.assert_allclose(a[:, 1 + 2 * j], PAPER_TABLE1[col]["v_mean"])
+        np.testing.assert_allclose(a[:, 2 + 2 * j], PAPER_TABLE1[col]["sd"])
+    b = np.genfromtxt(p2, delimiter=",", comments="#", skip_header=3)
+    np.testing.assert_allclose(b[:, 0], PAPER_TABLE2["q"])
+    for j, col in enumerate(("smooth", "D10", "D20")):
+        np.testing.assert_allclose(b[:, 1 + j], PAPER_TABLE2[col])
+    np.testing.assert_allclose(b[:, 4], NICHOLL_GLASS_2005["q"])
+    np.testing.assert_allclose(b[:, 5], NICHOLL_GLASS_2005["vf_star"])
+
+
+def test_cli_sweep_dry_run_and_errors(tmp_path, capsys, monkeypatch):
+    from pysph_frac import sweep as sweep_mod
+    from pysph_frac.cli import main
+
+    p = write_sweep(tmp_path)
+    monkeypatch.setattr(sweep_mod, "scene_validator", no_validate)
+    rc = main(["sweep", str(p), "--out", str(tmp_path / "o"), "--dry-run"])
+    assert rc == 0
+    out = capsys.readouterr().out
+    assert "Q=4e-06_roughness=D10: new" in out and "8 case(s)" in out
+    assert not (tmp_path / "o").exists()
+    assert main(["sweep", str(tmp_path / "missing.toml")]) == 2
+    assert main(["sweep", str(p), "--dry-run", "--report-only"]) == 2
+    # report-only on an empty folder: nothing to do, exit 0
+    assert main(["sweep", str(p), "--out", str(tmp_path / "o"), "--report-only"]) == 0
+
+
+TINY_FRACTURE = """\
+[run]
+name = "tiny_fracture"
+t_end = 0.0015
+
+[output]
+vtu_every = 0.0
+checkpoint_every = 0.0008
+
+[particles]
+dx = 2e-4
+
+[force]
+model = "shigorina2019"
+s_ff = 1.5e-5
+s_sf = 1.07e-5
+
+[wall]
+model = "proximity_ratio"
+
+[fracture]
+width = 2e-3
+length = 4e-3
+aperture = 2e-3
+
+[injection]
+Q = 2e-6
+
+[analysis]
+front_every = 2e-4
+n_sections = 2
+"""
+
+
+def test_real_scene_runner_and_exact_resume(tmp_path, caplog):
+    """A 2 x 4 mm fracture, 1.5 ms: done.json, front.csv; an interrupted case resumes exactly."""
+    pytest.importorskip("h5py")
+    caplog.set_level(logging.INFO, logger="pysph_frac")
+    from pysph_frac.io.checkpoint import latest_checkpoint
+
+    (tmp_path / "tiny.toml").write_text(TINY_FRACTURE)
+    (tmp_path / "sw.toml").write_text('base = "tiny.toml"\n[vary]\n"injection.Q" = [2e-6]\n'
+                                      '"fracture.roughness" = ["smooth"]\n')
+    sw = load_sweep(tmp_path / "sw.toml")
+    out = tmp_path / "out"
+    assert run_sweep(sw, out, 1) == {"Q=2e-06_roughness=smooth": "ran"}
+    case = out / "Q=2e-06_roughness=smooth"
+    done = json.loads((case / DONE).read_text())
+    assert done["front"]["n"] == 2 and done["front"]["end_depth"] == pytest.approx(0.0036)
+    assert done["front"]["v_mean"] > 0.1  # the inlet pushes at q = Q/(bd) = 0.5 m/s
+    ref = (case / FRONT_CSV).read_text()
+    assert len(ref.splitlines()) == 1 + 8  # header + t = 0, 0.2, ..., 1.4 ms
+    # "interrupt" after the first checkpoint: drop done.json and the final checkpoint
+    (case / DONE).unlink()
+    latest_checkpoint(case).unlink()
+    assert run_sweep(sw, out, 1) == {"Q=2e-06_roughness=smooth": "ran"}
+    assert (case / FRONT_CSV).read_text() == ref
+    assert "resumed from" in (case / "run.log").read_text()
+    assert (out / "table1.csv").exists()
+
+
+def test_reduced_fracture_is_compared_at_the_same_specific_discharge(tmp_path):
+    """d = 1 cm: Q = 1e-5 m^3/s is the paper's q = 0.5 m/s row (Q = 1e-4 in 10 cm)."""
+    text = SWEEP.replace("[4e-6, 2e-5, 1e-4, 5e-4]", "[1e-5]").replace("width = 0.1",
+                                                                      "width = 0.01")
+    text = text.replace('[Q."4e-06"]\n"run.t_end" = 2.0\n', "")
+    sw = load_sweep(write_sweep(tmp_path, text))
+    out = tmp_path / "out"
+    run_sweep(sw, out, runner=lambda c, d, th: None, validate=no_validate)
+    with open(out / "table1.csv") as f:
+        (row,) = list(csv.DictReader(f))
+    assert float(row["q_m_per_s"]) == pytest.approx(0.5)
+    assert float(row["paper_Q_m3_per_s"]) == 1e-4
+    assert float(row["paper_smooth_v_mean"]) == 0.89 and row["smooth_v_mean"] == ""
+    with open(out / "table2.csv") as f:
+        (row2,) = list(csv.DictReader(f))
+    assert float(row2["paper_D10_vstar"]) == 360.0
