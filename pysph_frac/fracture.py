@@ -123,11 +123,12 @@ def inlet_cells(field: HeightField, spec: FractureSpec, dx: float, z: float) -> 
 
 
 def make_inlet_outlet(spec: FractureSpec, field: HeightField, Q: float, dx: float, mass: float,
-                      z_top: float, rho0: float) -> tuple[ConstantFluxInlet, Outlet]:
+                      z_top: float, rho0: float, jitter: float = 0.1, seed: int = 0
+                      ) -> tuple[ConstantFluxInlet, Outlet]:
     """Inlet with its piston zone filling the buffer, and the outlet at z = -L."""
     cells = inlet_cells(field, spec, dx, 0.0)
     inlet = ConstantFluxInlet(Q, cells, (0, 1), 2, top=z_top - 0.5 * dx, release=0.0, dx=dx,
-                              mass=mass, flow_sign=-1, rho0=rho0)
+                              mass=mass, flow_sign=-1, rho0=rho0, jitter=jitter, seed=seed)
     return inlet, Outlet(2, -spec.length, flow_sign=-1)
 
 

@@ -244,6 +244,10 @@ _FRACTURE = (
 )
 _INJECTION = (
     Param("Q", "m^3/s", "volumetric injection flux", low=0.0, low_open=True),
+    Param("jitter", "1", "random offset of inserted particles across the flow, x dx (seed"
+          " noise that lets instabilities grow)", default=0.1, low=0.0, high=0.5,
+          high_open=True),
+    Param("seed", "", "seed of the jitter", default=0, kind="int", low=0),
 )
 _ANALYSIS = (
     Param("front_every", "s", "front sampling interval (Eq 24)", default=1e-3, low=0.0,
@@ -729,8 +733,9 @@ def _fracture(cfg: dict[str, Any], dx: float, h: float, errors: list[str]
     if "injection" in cfg:
         rho0 = cfg["eos"].get("rho0", 1000.0)
         mass = cfg["particles"].get("mass") or rho0 * dx**3
-        inlet, outlet = make_inlet_outlet(spec, field, cfg["injection"]["Q"], dx, mass, z_top,
-                                          rho0)
+        inj = cfg["injection"]
+        inlet, outlet = make_inlet_outlet(spec, field, inj["Q"], dx, mass, z_top, rho0,
+                                          inj["jitter"], inj["seed"])
         out["inlet"], out["outlet"] = inlet, outlet
         blocks.append(_Block("fluid", 0, {"shape": "inlet_piston",
                                           "velocity": tuple(inlet.velocity.tolist())},

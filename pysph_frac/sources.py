@@ -36,13 +36,21 @@ class ConstantFluxInlet:
     top : coordinate of the first (upper) layer at t = 0 [m]; release : [m].
     flow_sign : -1 if the flow goes towards decreasing coordinate.
     dx : lattice spacing [m]; mass : particle mass [kg].
+    jitter : random displacement of inserted particles across the flow, as a
+        fraction of dx (uniform in [-jitter, jitter] dx per coordinate).  A perfect
+        lattice fed into a periodic fracture is exactly translation-invariant, so
+        no instability could ever pick a wavelength; the jitter is the seed noise.
+        It is drawn from a generator keyed by (seed, layer index): a restarted run
+        inserts identical particles without storing generator state.
+    seed : seed of the jitter.
     """
 
     state_key = "inlet"
 
     def __init__(self, Q: float, cells: np.ndarray, cross_axes: tuple[int, int],
                  flow_axis: int, top: float, release: float, dx: float, mass: float,
-                 flow_sign: int = -1, rho0: float = 1000.0) -> None:
+                 flow_sign: int = -1, rho0: float = 1000.0, jitter: float = 0.1,
+                 seed: int = 0) -> None:
         if not Q > 0:
             raise ValueError(f"injection.Q: must be > 0 m^3/s, got {Q}")
         self.Q = float(Q)
@@ -58,6 +66,10 @@ class ConstantFluxInlet:
         self.flow_sign = int(flow_sign)
         self.rho0 = rho0
         self.q_cells = self.Q / (len(self.cells) * self.dx**2)  # piston speed [m/s]
+        if not 0.0 <= jitter < 0.5:
+            raise ValueError(f"injection.jitter: must be in [0, 0.5) dx, got {jitter}")
+        self.jitter = float(jitter)
+        self.seed = int(seed)
         self.n_layers = 0          # layers inserted so far (beyond the initial piston)
 
     @property
@@ -69,14 +81,18 @@ class ConstantFluxInlet:
     def initial_particles(self) -> np.ndarray:
         """Lattice layers filling the piston zone at t = 0 (top layer at ``top``)."""
         n = int(math.floor(abs(self.top - self.release) / self.dx + 1e-9))
-        return np.concatenate([self._layer(self.top + self.flow_sign * k * self.dx)
+        return np.concatenate([self._layer(self.top + self.flow_sign * k * self.dx, -k)
                                for k in range(max(n, 1))])
 
-    def _layer(self, coord: float) -> np.ndarray:
+    def _layer(self, coord: float, index: int) -> np.ndarray:
         x = np.empty((len(self.cells), 3))
         x[:, self.cross_axes[0]] = self.cells[:, 0]
         x[:, self.cross_axes[1]] = self.cells[:, 1]
         x[:, self.flow_axis] = coord
+        if self.jitter > 0:
+            rng = np.random.default_rng([self.seed, index + 2**31])
+            x[:, list(self.cross_axes)] += rng.uniform(-self.jitter, self.jitter,
+                                                       (len(x), 2)) * self.dx
         return x
 
     def injected_volume(self) -> float:
@@ -86,8 +102,8 @@ class ConstantFluxInlet:
     def in_piston(self, sim: Any) -> np.ndarray:
         ps = sim.particles
         z = ps.x[:, self.flow_axis]
-        beyond = (z - self.release) * (-self.flow_sign) < 0  # still above the release plane
-        return (ps.phase == FLUID) & beyond
+        upstream = (z - self.release) * self.flow_sign < 0  # not yet past the release plane
+        return (ps.phase == FLUID) & upstream
 
     def apply(self, sim: Any) -> None:
         ps = sim.particles
@@ -102,7 +118,7 @@ class ConstantFluxInlet:
             for k in range(self.n_layers + 1, due + 1):
                 # layer k entered at t_k = k dx / q; it has since moved q (t - t_k)
                 lag = self.q_cells * sim.time - k * self.dx
-                new.append(self._layer(self.top + self.flow_sign * lag))
+                new.append(self._layer(self.top + self.flow_sign * lag, k))
             x = np.concatenate(new)
             ps.add(x, self.mass, FLUID, v, self.rho0)
             self.n_layers = due

@@ -1,0 +1,136 @@
+"""Fracture scenes: hydraulics, inlet mass balance, rough walls, front regimes (issue 4)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pysph_frac.analysis.front import front_statistics, load_front_csv, section_velocities
+from pysph_frac.fracture import FractureSpec, build_fracture, hydraulics
+from pysph_frac.geometry.rough import measure_hurst
+from pysph_frac.kernels import support_from_n
+from pysph_frac.particles import FLUID, SOLID
+from pysph_frac.scene import load_scene, scene_from_dict
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+
+
+def test_paper_critical_flux():
+    """Q_crit = K_s b d = rho g b^2/(12 mu) b d = 5.05e-4 m^3/s for the paper's set-up."""
+    hy = hydraulics(FractureSpec(width=0.1, length=0.3, aperture=2e-3), 1000.0, 1.296e-3)
+    assert hy["K_s"] == pytest.approx(2.523, rel=1e-3)
+    assert hy["Q_crit"] == pytest.approx(5.05e-4, rel=2e-3)
+    tilted = hydraulics(FractureSpec(width=0.1, length=0.3, aperture=2e-3, inclination=60.0),
+                        1000.0, 1.296e-3)
+    assert tilted["Q_crit"] == pytest.approx(0.5 * hy["Q_crit"], rel=1e-12)
+
+
+def _tiny(Q=4e-6, rough=False, t_end=4e-3):
+    d = {
+        "run": {"name": "tiny", "t_end": t_end},
+        "output": {"vtu_every": 0.0},
+        "particles": {"dx": 4e-4},
+        "fracture": {"width": 4.8e-3, "length": 6e-3, "aperture": 2e-3,
+                     "roughness": "self_affine" if rough else "smooth",
+                     "rough_D": 4e-3 if rough else 0.0},
+        "injection": {"Q": Q},
+        "eos": {"c": 2.5},
+        "force": {"model": "shigorina2019", "s_ff": 1.2e-5, "s_sf": 8.6e-6},
+        "wall": {"model": "proximity_ratio"},
+    }
+    return scene_from_dict(d)
+
+
+@pytest.mark.parametrize("rough", [False, True])
+def test_injected_mass_is_rho0_Q_t(rough):
+    """Mass in (present + removed - initial piston) equals rho0 Q t within one layer."""
+    sc = _tiny(rough=rough)
+    sim = sc.make_simulation(threads=1)
+    inlet = next(s for s in sim.sources if type(s).__name__ == "ConstantFluxInlet")
+    outlet = next(s for s in sim.sources if type(s).__name__ == "Outlet")
+    m0 = sim.particles.m[sim.particles.phase == FLUID].sum()
+    n_solid = sim.particles.n_solid
+    sim.run(t_end=sc.t_end)
+    m_now = sim.particles.m[sim.particles.phase == FLUID].sum()
+    injected = m_now + outlet.removed_mass - m0
+    layer = len(inlet.cells) * 1000.0 * 4e-4**3
+    expected = 1000.0 * sc.config["injection"]["Q"] * sim.time
+    assert abs(injected - expected) <= layer * (1 + 1e-9)
+    assert inlet.n_layers >= 3
+    assert sim.particles.n_solid == n_solid  # walls untouched
+
+
+def test_piston_zone_moves_at_the_inlet_speed_and_releases():
+    sc = _tiny(Q=4e-6, t_end=3e-3)
+    sim = sc.make_simulation(threads=1)
+    inlet = next(s for s in sim.sources if type(s).__name__ == "ConstantFluxInlet")
+    sim.run(t_end=sc.t_end)
+    ps = sim.particles
+    pis = inlet.in_piston(sim)
+    assert pis.any()
+    np.testing.assert_allclose(ps.v[pis], np.broadcast_to(inlet.velocity, ps.v[pis].shape))
+    assert inlet.velocity[2] == pytest.approx(-4e-6 / (len(inlet.cells) * (4e-4) ** 2))
+    released = (ps.phase == FLUID) & ~pis
+    assert released.any()  # fluid has entered the fracture and is free
+    assert np.any(np.abs(ps.v[released, 2] - inlet.velocity[2]) > 1e-6)
+
+
+def test_rough_fracture_walls_and_hurst():
+    """Walls are mated offset copies; the generated surface has the requested Hurst exponent."""
+    dx = 2e-4
+    h = support_from_n(dx)
+    spec = FractureSpec(width=0.02, length=0.04, aperture=2e-3, roughness="self_affine",
+                        rough_D=0.01, hurst=0.75, seed=3)
+    solid, wall_id, field, dom, _ = build_fracture(spec, dx, h)
+    assert dom.periodic.tolist() == [True, False, False]
+    zeta = measure_hurst(field)
+    assert abs(zeta - 0.75) < 0.1
+    # no solid particle inside the gap f(x, z) <= y < f(x, z) + b
+    f = field(solid[:, 0], solid[:, 2])
+    inside = (solid[:, 1] >= f) & (solid[:, 1] < f + spec.aperture - 1e-12)
+    assert not inside.any()
+    assert set(np.unique(wall_id)) == {0, 1}
+
+
+def test_dry_fracture_costs_no_wall_rows():
+    """Solids far from fluid get no neighbour rows (only those near the inlet piston)."""
+    sc = _tiny(Q=1e-6, t_end=1e-3)
+    sim = sc.make_simulation(threads=1)
+    sim.attach()
+    active = len(sim.nlist.solid.query)
+    assert 0 < active < 0.5 * sim.particles.n_solid
+    assert np.all(sim.particles.phase[sim.nlist.solid.query] == SOLID)
+
+
+# -- regimes of the reduced set-up (examples/reduced_fracture.toml) ---------------------------
+def _reduced_case(tmp_path, Q, c, t_end):
+    sc = load_scene(EXAMPLES / "reduced_fracture.toml").with_overrides(
+        {"injection.Q": Q, "eos.c": c, "run.t_end": t_end, "output.vtu_every": 0.0,
+         "output.dir": str(tmp_path)})
+    sim, _ = sc.build(progress=False)
+    sim.run(t_end=t_end)
+    times, depths = load_front_csv(tmp_path / "front.csv")
+    L = sc.config["fracture"]["length"]
+    v = section_velocities(times, depths, end_depth=0.9 * L)
+    b, d = sc.config["fracture"]["aperture"], sc.config["fracture"]["width"]
+    return front_statistics(v), Q / (b * d)
+
+
+@pytest.mark.slow
+def test_stable_front_above_critical_flux(tmp_path):
+    """q = 4 m/s > K_s = 2.52 m/s: a flat front moving at v = q within 15 %."""
+    st, q = _reduced_case(tmp_path, 9.6e-5, 10.0, 0.012)
+    assert st.mean == pytest.approx(q, rel=0.15)
+    assert st.std < 0.05 * q
+
+
+@pytest.mark.slow
+def test_unstable_front_below_critical_flux(tmp_path):
+    """q = 0.2 m/s < K_s: fingers outrun the mean flux (v > q), sections differ."""
+    st, q = _reduced_case(tmp_path, 4.8e-6, 2.5, 0.1)
+    assert st.mean > q
+    assert st.std > 0.05 * st.mean
+    assert math.isfinite(st.mean)
