@@ -123,7 +123,9 @@ def test_check_default_scene(capsys: pytest.CaptureFixture[str], tmp_path: Path,
     monkeypatch.chdir(tmp_path)
     rc, out, err = run_cli(capsys, "check")
     assert rc == 0, err
-    assert "scene 'droplet'" in out and "2109 fluid" in out and "dt at t = 0" in out
+    assert "scene 'default_fracture'" in out and "dt at t = 0" in out
+    assert "Q_crit = K_s cos(phi) b d = 6.056e-05 m^3/s" in out  # 2.523 m/s x 2 mm x 1.2 cm
+    assert "unstable (Q < Q_crit)" in out
     assert list(tmp_path.iterdir()) == []  # check writes nothing
 
 

@@ -122,7 +122,7 @@ def _reduced_case(tmp_path, Q, c, t_end):
 @pytest.mark.slow
 def test_stable_front_above_critical_flux(tmp_path):
     """q = 4 m/s > K_s = 2.52 m/s: a flat front moving at v = q within 15 %."""
-    st, q = _reduced_case(tmp_path, 9.6e-5, 10.0, 0.012)
+    st, q = _reduced_case(tmp_path, 2.88e-4, 10.0, 0.013)
     assert st.mean == pytest.approx(q, rel=0.15)
     assert st.std < 0.05 * q
 
@@ -130,7 +130,7 @@ def test_stable_front_above_critical_flux(tmp_path):
 @pytest.mark.slow
 def test_unstable_front_below_critical_flux(tmp_path):
     """q = 0.2 m/s < K_s: fingers outrun the mean flux (v > q), sections differ."""
-    st, q = _reduced_case(tmp_path, 4.8e-6, 2.5, 0.1)
+    st, q = _reduced_case(tmp_path, 1.44e-5, 2.5, 0.087)
     assert st.mean > q
     assert st.std > 0.05 * st.mean
     assert math.isfinite(st.mean)
