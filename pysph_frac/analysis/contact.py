@@ -58,66 +58,78 @@ class CapFit:
     rms_rel: float         #: rms residual of A(z) relative to the largest slab area
 
 
-def slab_areas(x: np.ndarray, wall_z: float, dz: float, axis: int = 2,
-               area_per_particle: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
-    """Slab centres z_k = wall_z + (k + 1/2) dz and areas N_k × area_per_particle.
+def slab_radii(x: np.ndarray, wall_z: float, dz: float, axis: int = 2,
+               min_count: int = 3) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per-slab (z_k, r_k, N_k): slab k is ``wall_z + [k, k+1) dz``.
 
-    With ``area_per_particle`` = v/dz (v the volume per particle) the areas are in
-    m²; the angle fit does not need it.
+    z_k is the mean height of the slab's particles, r_k the radius of the uniform
+    disc with the slab's second moment about its own centroid,
+    r_k² = 2⟨|ρ - ρ̄|²⟩ + dz²/3 (the dz²/3 is the second moment of each particle's
+    own lattice cell, so a lattice disc gives the disc radius of its cells).
+    Slabs with fewer than ``min_count`` particles are dropped, and so is
+    everything above the first such slab (stray particles above the apex).
     """
-    z = np.asarray(x, dtype=float)[:, axis] - wall_z
-    z = z[z >= 0.0]
+    xa = np.asarray(x, dtype=float)
+    z = xa[:, axis] - wall_z
+    keep = z >= 0.0
+    xa, z = xa[keep], z[keep]
+    tang = [d for d in range(3) if d != axis]
     if len(z) == 0:
-        return np.zeros(0), np.zeros(0)
-    nb = int(math.floor(z.max() / dz)) + 1
-    counts = np.bincount(np.floor(z / dz).astype(np.int64), minlength=nb)[:nb]
-    zc = wall_z + (np.arange(nb) + 0.5) * dz
-    return zc, counts.astype(float) * area_per_particle
+        return np.zeros(0), np.zeros(0), np.zeros(0, dtype=np.int64)
+    k = np.floor(z / dz).astype(np.int64)
+    zs, rs, ns = [], [], []
+    for kk in range(int(k.max()) + 1):
+        sel = k == kk
+        n = int(sel.sum())
+        if n < min_count:
+            break
+        p = xa[sel][:, tang]
+        p = p - p.mean(axis=0)
+        zs.append(wall_z + float(z[sel].mean()))
+        rs.append(math.sqrt(2.0 * float(np.mean(np.einsum("ij,ij->i", p, p))) + dz * dz / 3.0))
+        ns.append(n)
+    return np.asarray(zs), np.asarray(rs), np.asarray(ns, dtype=np.int64)
 
 
 def fit_cap_angle(x: np.ndarray, wall_z: float, dx: float, exclude: float = 0.0,
-                  axis: int = 2, dz: float | None = None, min_slabs: int = 4) -> CapFit:
+                  axis: int = 2, dz: float | None = None, min_slabs: int = 3) -> CapFit:
     """Contact angle [deg] of a sessile drop on the plane ``x[:, axis] = wall_z``.
+
+    Each slab of thickness ``dz`` (default dx) parallel to the wall gives a disc
+    radius r_k (:func:`slab_radii`); the sphere r² + (z − z_c)² = R² is fitted
+    to the points (z_k, r_k) as the linear relation r_k² + z_k² = (R² − z_c²) +
+    2 z_c z_k (least squares, two parameters), and cos θ = (z_w − z_c)/R.
 
     Parameters
     ----------
-    x : (N, 3) fluid positions [m] of one drop (lying on the + side of the plane).
+    x : (N, 3) fluid positions [m] of one drop (on the + side of the plane).
     wall_z : the wall interface plane [m].
-    dx : particle spacing [m]; the slab thickness is ``dz`` (default dx).
-    exclude : slabs whose centre is closer than this to the wall are not fitted [m].
-    min_slabs : at least this many slabs must remain (3 parameters are fitted).
+    dx : particle spacing [m].
+    exclude : slabs whose lower edge is closer than this to the wall are not
+        fitted [m] (the layered contact-line region).
+    min_slabs : at least this many slabs must remain.
 
-    Raises ValueError when the drop is too thin for the fit (fewer than
-    ``min_slabs`` slabs beyond ``exclude``) or the profile is not cap-like.
+    Raises ValueError when the drop is too thin for the fit.
     """
     dz = dx if dz is None else dz
-    zc, area = slab_areas(x, wall_z, dz, axis)
-    use = (zc - wall_z) >= exclude
-    # the top of the cloud: drop trailing empty slabs (stray particles) above the
-    # first empty slab
-    if np.any(area == 0):
-        first_empty = int(np.argmax(area == 0))
-        use[first_empty:] = False
-    n = int(use.sum())
-    if n < min_slabs:
-        raise ValueError(f"drop too thin for a cap fit: {n} slabs of {dz:.3g} m above "
-                         f"{exclude:.3g} m from the wall (need {min_slabs})")
-    z, a = zc[use], area[use]
-    a2, a1, a0 = np.polyfit(z, a, 2)
-    if not a2 < 0:
-        raise ValueError("cross-section profile is not cap-like (A(z) not concave)")
-    z_center = -a1 / (2.0 * a2)
-    r2 = z_center**2 - a0 / a2
+    z, r, n = slab_radii(x, wall_z, dz, axis)
+    lower = wall_z + np.floor((z - wall_z) / dz) * dz
+    use = (lower - wall_z) >= exclude - 1e-12 * dz
+    if int(use.sum()) < min_slabs:
+        raise ValueError(f"drop too thin for a cap fit: {int(use.sum())} slabs of {dz:.3g} m "
+                         f"beyond {exclude:.3g} m from the wall (need {min_slabs})")
+    zz, rr = z[use] - wall_z, r[use]
+    b1, b0 = np.polyfit(zz, rr**2 + zz**2, 1)
+    zc = 0.5 * b1
+    r2 = b0 + zc * zc
     if r2 <= 0:
         raise ValueError("cap fit failed (R^2 <= 0)")
     R = math.sqrt(r2)
-    cos_t = float(np.clip((wall_z - z_center) / R, -1.0, 1.0))
-    resid = a - np.polyval([a2, a1, a0], z)
-    rms = float(np.sqrt(np.mean(resid**2)) / max(a.max(), 1e-300))
-    height = z_center + R - wall_z
-    base = math.sqrt(max(R**2 - (wall_z - z_center) ** 2, 0.0))
-    return CapFit(math.degrees(math.acos(cos_t)), R, float(z_center), float(height),
-                  base, n, rms)
+    cos_t = float(np.clip(-zc / R, -1.0, 1.0))
+    resid = np.sqrt(np.maximum(R * R - (zz - zc) ** 2, 0.0)) - rr
+    return CapFit(math.degrees(math.acos(cos_t)), R, float(wall_z + zc), float(zc + R),
+                  math.sqrt(max(R * R - zc * zc, 0.0)), int(use.sum()),
+                  float(np.sqrt(np.mean(resid**2)) / R))
 
 
 def cap_angle_height_base(x: np.ndarray, wall_z: float, dx: float, volume: float,
