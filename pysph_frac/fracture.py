@@ -123,11 +123,18 @@ def inlet_cells(field: HeightField, spec: FractureSpec, dx: float, z: float) -> 
 
 
 def make_inlet_outlet(spec: FractureSpec, field: HeightField, Q: float, dx: float, mass: float,
-                      z_top: float, rho0: float, jitter: float = 0.1, seed: int = 0
-                      ) -> tuple[ConstantFluxInlet, Outlet]:
-    """Inlet with its piston zone filling the buffer, and the outlet at z = -L."""
+                      z_top: float, rho0: float, jitter: float = 0.1, seed: int = 0,
+                      piston: float | None = None) -> tuple[ConstantFluxInlet, Outlet]:
+    """Inlet at the top of the buffer and the outlet at z = -L.
+
+    ``piston`` [m]: length of the kinematic zone below the insertion plane (None:
+    the whole buffer, down to the fracture top z = 0; 0: particles are free as soon
+    as the next layer is inserted, one dx below).
+    """
     cells = inlet_cells(field, spec, dx, 0.0)
-    inlet = ConstantFluxInlet(Q, cells, (0, 1), 2, top=z_top - 0.5 * dx, release=0.0, dx=dx,
+    top = z_top - 0.5 * dx
+    release = 0.0 if piston is None else top - max(piston, dx)
+    inlet = ConstantFluxInlet(Q, cells, (0, 1), 2, top=top, release=release, dx=dx,
                               mass=mass, flow_sign=-1, rho0=rho0, jitter=jitter, seed=seed)
     return inlet, Outlet(2, -spec.length, flow_sign=-1)
 

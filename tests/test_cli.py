@@ -18,7 +18,6 @@ from pysph_frac.io.checkpoint import latest_checkpoint, load_checkpoint
 pytest.importorskip("h5py")
 pytest.importorskip("vtkmodules.vtkIOXML")
 
-REPO = Path(__file__).resolve().parents[1]
 
 TINY = """\
 [run]
@@ -156,15 +155,20 @@ def test_run_tiny(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
 
 def test_subprocess_module(tmp_path: Path) -> None:
     scene = write(tmp_path, TINY.replace("steps = 4", "steps = 2"))
-    env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    # the folder holding the package under test (site-packages in CI, the repo in a
+    # development build): a subprocess must import the same, compiled, copy
+    import pysph_frac
+
+    pkg_root = str(Path(pysph_frac.__file__).resolve().parents[1])
+    env = dict(os.environ, PYTHONPATH=pkg_root + os.pathsep + os.environ.get("PYTHONPATH", ""))
     proc = subprocess.run([sys.executable, "-m", "pysph_frac.cli", "run", str(scene), "--out",
                            str(tmp_path / "o"), "--log-level", "WARNING"],
-                          capture_output=True, text=True, env=env, timeout=120)
+                          capture_output=True, text=True, env=env, timeout=120, cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     assert (tmp_path / "o" / "summary.json").is_file()
     bad = write(tmp_path, TINY.replace("c = 10.0", "c = -1"), "bad.toml")
     proc = subprocess.run([sys.executable, "-m", "pysph_frac", "check", str(bad)],
-                          capture_output=True, text=True, env=env, timeout=120)
+                          capture_output=True, text=True, env=env, timeout=120, cwd=tmp_path)
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
     assert "eos.c: must be in (0, inf) m/s" in proc.stderr
 
