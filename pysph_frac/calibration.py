@@ -5,19 +5,35 @@ The mean-field relations
 .. math:: \sigma = \lambda\, s_{ff}\, n_0^2, \qquad
           \cos\theta_0 = 2\frac{s_{sf}}{s_{ff}} - 1
 
-assume a structureless fluid (g(r) = 1).  The SPH particle fluid is strongly
-structured at the scale of the force range (h ≈ 3.4 Δx), so both are only
-starting points: this module *measures* σ and θ at the chosen resolution and
-corrects s_ff and s_sf.
+assume a structureless fluid (g(r) = 1).  At rest the PF-SPH particles are
+strongly ordered at the scale of the force range (h ≈ 3.4 Δx), so both
+relations are only starting points: this module *measures* σ and θ at the
+chosen resolution and corrects s_ff and s_sf.  docs/calibration.md has the
+numbers.
 
-- σ is measured mechanically on a planar film (Kirkwood-Buff stress anisotropy,
-  :func:`pysph_frac.analysis.slab_surface_tension`) and checked against Laplace's
-  law in free droplets, where the interior mechanical pressure must be 2σ/R.
-- θ is measured on sessile drops on a flat particle wall by fitting a sphere to
-  the free-surface particles away from the wall.
+What the measurements found, and how the protocols below deal with it:
 
-Relaxation runs use a large "settling" viscosity: equilibrium (σ, θ) does not
-depend on μ, and a large μ damps capillary oscillations in a few capillary times.
+- **The settled particle fluid is solid-like.**  With the large settling
+  viscosity the particles freeze into a layered, lattice-like packing that can
+  carry a residual (elastic) stress of order 10 Pa, comparable to the Laplace
+  pressure 2σ/R of a drop of 10 Δx.  Time averages of a settled state therefore
+  do not reduce the scatter; independent *configurations* do.  Every
+  measurement is repeated over seeds (random lattice orientation / offset /
+  jitter) and its error is the standard error over seeds.
+- **Film (Kirkwood-Buff).**  A film cut from the Δx lattice is compressed only
+  along its normal (the periodic cross-section is fixed), so its interior keeps
+  an anisotropic stress p_T - p_N ≈ +10 Pa that enters the KB integral times the
+  film thickness (σ then depends on the thickness and on the start: 0.015-0.12
+  N/m for one s_ff).  :func:`measure_slab_sigma` therefore builds the film on a
+  lattice pre-compressed isotropically to the measured bulk density, so the
+  interior is stress-free (checked: p_T - p_N is returned), and σ no longer
+  depends on the thickness.
+- **Laplace (free drops).**  σ_R = p_mech R/2 with the mechanical (virial)
+  pressure of the core and zero outside pressure; rotated lattice balls give
+  independent configurations.
+- **Contact angle.**  Contact lines on the particle wall are very sluggish
+  (strong hysteresis): a settled angle depends on the start.  See
+  :func:`measure_contact_angle` for the protocol.
 """
 
 from __future__ import annotations
@@ -25,16 +41,19 @@ from __future__ import annotations
 import json
 import logging
 import math
+import time
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
 
-from .analysis import droplet_state, slab_surface_tension
+from .analysis.contact import fit_cap_angle
+from .analysis.stress import droplet_state, pair_virial
 from .domain import Domain
 from .eos import Tait
 from .forces import PairwiseForce2019, s_sf_for_contact_angle
-from .geometry import box_lattice, n_wall_layers, parallel_plates, sphere_lattice
+from .geometry import box_lattice, n_wall_layers, parallel_plates
 from .geometry.lattice import spherical_cap_lattice, spherical_cap_params
 from .kernels import WendlandC2, support_from_n
 from .particles import FLUID, SOLID, ParticleSet
@@ -49,7 +68,7 @@ class Resolution:
     """Numerical set-up shared by calibration runs.
 
     dx [m], n_neighbours (h = n^(1/3) dx), c [m/s], rho0 [kg/m^3], mu_settle [Pa s]
-    (relaxation viscosity), threads.
+    (relaxation viscosity of films and free drops), threads.
     """
 
     dx: float = 2e-4
@@ -73,131 +92,245 @@ class Resolution:
 
 
 def mean_field_s_ff(sigma: float, res: Resolution) -> float:
-    """s_ff [N] from σ = λ s_ff n0² for the 2019 force shape."""
+    """s_ff [N] from σ = λ s_ff n0² for the 2019 force shape (physics.md §5)."""
     lam = PairwiseForce2019(s_ff=1.0).lambda_coefficient(res.h)
     return sigma / (lam * res.n0**2)
 
 
-def _settle_time(length: float, sigma_guess: float, rho0: float) -> float:
-    """A capillary time sqrt(rho L^3 / sigma) [s]."""
-    return math.sqrt(rho0 * length**3 / max(sigma_guess, 1e-6))
+def mean_field_sigma(s_ff: float, res: Resolution) -> float:
+    """σ [N/m] of the mean field for s_ff [N]."""
+    return PairwiseForce2019(s_ff=s_ff).mean_field_surface_tension(res.h, res.n0)
 
 
-def _run_average(sim: Simulation, t_settle: float, t_avg: float, every: int,
-                 measure) -> np.ndarray:
+def _sim(ps: ParticleSet, dom: Domain, res: Resolution, s_ff: float, s_sf: float = 0.0,
+         mu: float | None = None, wall: Any = None) -> Simulation:
+    return Simulation(ps, dom, WendlandC2(h=res.h), Tait(rho0=res.rho0, c=res.c),
+                      mu=res.mu_settle if mu is None else mu,
+                      force=PairwiseForce2019(s_ff=s_ff, s_sf=s_sf), wall=wall,
+                      n_threads=res.threads, dx=res.dx)
+
+
+def _mean_err(vals: Sequence[float]) -> tuple[float, float]:
+    """Mean and standard error over independent samples (seeds); 0 for one sample."""
+    v = np.asarray(vals, dtype=float)
+    if len(v) < 2:
+        return float(v.mean()), 0.0
+    return float(v.mean()), float(v.std(ddof=1) / math.sqrt(len(v)))
+
+
+def _sample(sim: Simulation, t_settle: float, t_avg: float, every: int,
+            measure: Callable[[Simulation], Any]) -> list[Any]:
+    """Run to t_settle, then call measure every `every` steps until t_settle + t_avg."""
     sim.run(t_end=t_settle)
-    vals = []
-    t_stop = t_settle + t_avg
-    while sim.time < t_stop:
+    out = [measure(sim)]
+    while sim.time < t_settle + t_avg:
         sim.run(n_steps=every)
-        vals.append(measure(sim))
-    return np.asarray(vals, dtype=float)
-
-
-def measure_slab_sigma(s_ff: float, res: Resolution, thickness: int = 16, width: int = 10,
-                       n_capillary: float = 6.0) -> tuple[float, float]:
-    """σ [N/m] and its standard error on a periodic planar film.
-
-    The film (``thickness`` lattice layers, ``width``² cross-section) relaxes for
-    half of ``n_capillary`` capillary times of its thickness, then the
-    Kirkwood-Buff σ is averaged over the other half.  The error is the standard
-    error from 4 consecutive blocks of samples (block averaging absorbs the
-    correlation between neighbouring samples).
-    """
-    dx, h = res.dx, res.h
-    L = width * dx
-    H = thickness * dx
-    x = box_lattice([0, 0, 0], [L, L, H], dx)
-    ps = ParticleSet.from_arrays(x, res.mass)
-    dom = Domain([0, 0, -4 * h], [L, L, H + 4 * h], [True, True, False])
-    sim = Simulation(ps, dom, WendlandC2(h=h), Tait(rho0=res.rho0, c=res.c), mu=res.mu_settle,
-                     force=PairwiseForce2019(s_ff=s_ff), n_threads=res.threads, dx=dx)
-    tc = _settle_time(H, 0.1, res.rho0)
-    vals = _run_average(sim, 0.5 * n_capillary * tc, 0.5 * n_capillary * tc, 10,
-                        lambda s: slab_surface_tension(s, 2))
-    blocks = np.array([b.mean() for b in np.array_split(vals, 4)])
-    return float(vals.mean()), float(blocks.std(ddof=1) / 2.0)
-
-
-def measure_droplet(radius_dx: float, s_ff: float, res: Resolution,
-                    n_capillary: float = 5.0) -> dict[str, float]:
-    """Free droplet (g = 0) of initial radius ``radius_dx`` lattice spacings.
-
-    Returns :func:`pysph_frac.analysis.droplet_state` time-averaged over the second
-    half of the run, plus ``sigma_laplace`` = p_mech R / 2 [N/m] (Laplace's law
-    with zero outside pressure) and its standard error.
-    """
-    dx, h = res.dx, res.h
-    R0 = radius_dx * dx
-    x = sphere_lattice([0, 0, 0], R0, dx)
-    ps = ParticleSet.from_arrays(x, res.mass)
-    L = R0 + 6 * h
-    sim = Simulation(ps, Domain([-L] * 3, [L] * 3, [False] * 3), WendlandC2(h=h),
-                     Tait(rho0=res.rho0, c=res.c), mu=res.mu_settle,
-                     force=PairwiseForce2019(s_ff=s_ff), n_threads=res.threads, dx=dx)
-    tc = _settle_time(R0, 0.1, res.rho0)
-    states: list[dict[str, Any]] = []
-
-    def measure(s: Simulation) -> float:
-        st = droplet_state(s)
-        states.append(st)
-        return st["p_mech"] * st["R"] / 2.0
-
-    sig = _run_average(sim, 0.5 * n_capillary * tc, 0.5 * n_capillary * tc, 20, measure)
-    blocks = np.array([b.mean() for b in np.array_split(sig, 4)])
-    out = {k: float(np.mean([s[k] for s in states]))
-           for k in ("R", "p_mech", "p_eos", "rho_core", "asphericity")}
-    out["sigma_laplace"] = float(sig.mean())
-    out["sigma_laplace_err"] = float(blocks.std(ddof=1) / 2.0)
-    out["com_drift"] = float(np.linalg.norm(np.asarray(states[-1]["com"])))
-    out["radius_dx"] = radius_dx
+        out.append(measure(sim))
     return out
 
 
-def fit_cap_angle(x: np.ndarray, rho: np.ndarray, wall_z: float, h: float,
-                  surface_fraction: float = 0.9) -> tuple[float, float, float]:
-    """Contact angle [deg] of a sessile drop from a sphere fit to its free surface.
+# -- film: Kirkwood-Buff ------------------------------------------------------------------
+def _film_state(sim: Simulation, area: float, margin: float) -> dict[str, float]:
+    """KB σ of the whole film and the stress / density of its interior."""
+    ps = sim.particles
+    f = ps.phase == FLUID
+    w = pair_virial(sim)[f]
+    z = ps.x[f, 2]
+    wt = w.sum(axis=0)
+    sigma = (wt[2, 2] - 0.5 * (wt[0, 0] + wt[1, 1])) / (2.0 * area)
+    zc = 0.5 * (z.max() + z.min())
+    core = np.abs(z - zc) < 0.5 * (z.max() - z.min()) - margin
+    vol = (ps.m / ps.rho)[f]
+    if core.sum() == 0:
+        return {"sigma": float(sigma), "p_n": math.nan, "p_t": math.nan,
+                "rho_core": math.nan, "thickness": math.nan}
+    vc = vol[core].sum()
+    return {
+        "sigma": float(sigma),
+        "p_n": float(w[core, 2, 2].sum() / vc),
+        "p_t": float(0.5 * (w[core, 0, 0] + w[core, 1, 1]).sum() / vc),
+        "rho_core": float(ps.rho[f][core].mean()),
+        # Gibbs thickness: fluid volume at the core density over the area
+        "thickness": float(f.sum() * ps.m[f].mean() / ps.rho[f][core].mean() / area),
+    }
 
-    Surface particles are those with density below ``surface_fraction`` × the
-    median; only those farther than 1.5 h from the wall plane ``wall_z`` are fitted
-    (the contact-line region is diffuse).  Returns (θ, sphere radius, centre z).
-    cos θ = (wall_z − z_c)/R_s for a cap above the plane.
+
+def _film_sim(s_ff: float, res: Resolution, thickness: int, width: int, spacing: float,
+              perturb: float, seed: int) -> tuple[Simulation, float]:
+    L = width * spacing
+    H = thickness * spacing
+    x = box_lattice([0, 0, 0], [L, L, H], spacing)
+    if perturb > 0:
+        x += np.random.default_rng(seed).uniform(-perturb, perturb, x.shape) * spacing
+    ps = ParticleSet.from_arrays(x, res.mass)
+    h = res.h
+    dom = Domain([0, 0, -4 * h], [L, L, H + 4 * h], [True, True, False])
+    return _sim(ps, dom, res, s_ff), L * L
+
+
+def film_bulk_density(s_ff: float, res: Resolution, thickness: int = 16, width: int = 10,
+                      t_run: float = 0.015) -> float:
+    """Interior density [kg/m^3] of a film on the Δx lattice after a short run.
+
+    The film contracts along its normal until its interior is at the density
+    where the EOS pressure balances the cohesion of the pairwise force; an
+    acoustic time is enough (the density is within 0.1 % of its settled value
+    after 15 ms at c = 2.5 m/s).
     """
-    surf = (rho < surface_fraction * np.median(rho)) & (x[:, 2] > wall_z + 1.5 * h)
-    p = x[surf]
-    if len(p) < 10:
-        raise ValueError("too few surface particles to fit a cap")
-    A = np.hstack([2 * p, np.ones((len(p), 1))])
-    b = np.einsum("ij,ij->i", p, p)
-    sol, *_ = np.linalg.lstsq(A, b, rcond=None)
-    c = sol[:3]
-    Rs = math.sqrt(sol[3] + c @ c)
-    cos_t = np.clip((wall_z - c[2]) / Rs, -1.0, 1.0)
-    return math.degrees(math.acos(cos_t)), Rs, float(c[2])
+    sim, area = _film_sim(s_ff, res, thickness, width, res.dx, 0.0, 0)
+    sim.run(t_end=t_run * 2.0 / 3.0)
+    vals = _sample(sim, sim.time, t_run / 3.0, 20, lambda s: _film_state(s, area, 1.5 * res.h))
+    return float(np.mean([v["rho_core"] for v in vals]))
 
 
-def measure_contact_angle(s_ff: float, s_sf: float, res: Resolution, volume_dx3: float = 1500.0,
-                          theta_init: float | None = None, n_capillary: float = 6.0
-                          ) -> dict[str, float]:
-    """Static contact angle [deg] of a sessile drop on a flat 3-layer particle wall, g = 0.
+def measure_slab_sigma(s_ff: float, res: Resolution, thickness: int = 16, width: int = 10,
+                       seeds: Sequence[int] = (1, 2, 3), t_settle: float = 0.06,
+                       t_avg: float = 0.02, perturb: float = 0.1,
+                       rho_bulk: float | None = None) -> dict[str, Any]:
+    """σ [N/m] of a periodic planar film (Kirkwood-Buff), mean ± standard error over seeds.
 
-    The drop (``volume_dx3`` lattice cells of fluid) starts as a spherical cap at
-    ``theta_init`` (default: the mean-field angle) and relaxes for n_capillary/2
-    capillary times; θ is averaged over the second half.
+    .. math:: \\sigma = \\frac{1}{2A}\\sum_i \\Big[W_{i,zz} - \\tfrac12(W_{i,xx}+W_{i,yy})\\Big]
+
+    The film (``thickness`` × ``width``² particles) is built on a simple cubic
+    lattice of spacing a = Δx (ρ0/ρ_bulk)^{1/3}, i.e. already at the bulk density
+    ρ_bulk it settles to (measured by :func:`film_bulk_density` unless given),
+    so that its interior ends stress-free and isotropic; each seed jitters the
+    lattice by ±``perturb`` a.  After ``t_settle`` the KB σ is averaged over
+    ``t_avg``.  Returned: ``sigma``, ``sigma_err`` (standard error over seeds),
+    per-seed values, ``p_aniso`` = p_T − p_N of the interior [Pa] (≈ 0 when the
+    interior is stress-free; the bias it would cause is ½ p_aniso × thickness,
+    returned as ``aniso_bias``), ``rho_bulk``, and the wall time.
     """
+    t0 = time.perf_counter()
+    if rho_bulk is None:
+        rho_bulk = film_bulk_density(s_ff, res, thickness, width)
+    a = res.dx * (res.rho0 / rho_bulk) ** (1.0 / 3.0)
+    per_seed = []
+    for seed in seeds:
+        sim, area = _film_sim(s_ff, res, thickness, width, a, perturb, seed)
+        vals = _sample(sim, t_settle, t_avg, 20,
+                       lambda s, area=area: _film_state(s, area, 1.5 * res.h))
+        per_seed.append({k: float(np.mean([v[k] for v in vals])) for k in vals[0]}
+                        | {"seed": int(seed), "n_samples": len(vals)})
+        log.info("film s_ff=%.4g N seed %d: sigma=%.4g N/m, p_T-p_N=%.3g Pa", s_ff, seed,
+                 per_seed[-1]["sigma"], per_seed[-1]["p_t"] - per_seed[-1]["p_n"])
+    sig, err = _mean_err([p["sigma"] for p in per_seed])
+    aniso = float(np.mean([p["p_t"] - p["p_n"] for p in per_seed]))
+    thick = float(np.mean([p["thickness"] for p in per_seed]))
+    return {"s_ff": s_ff, "sigma": sig, "sigma_err": err, "p_aniso": aniso,
+            "aniso_bias": 0.5 * aniso * thick, "rho_bulk": float(rho_bulk),
+            "thickness_layers": thickness, "width_layers": width, "spacing": a,
+            "t_settle": t_settle, "t_avg": t_avg, "seeds": per_seed,
+            "wall_s": time.perf_counter() - t0}
+
+
+# -- free drops: Laplace ------------------------------------------------------------------------
+def rotated_ball(radius: float, dx: float, seed: int) -> np.ndarray:
+    """Lattice points within ``radius`` of the origin [m].
+
+    seed 0: the axis-aligned lattice with a node at the centre
+    (:func:`pysph_frac.geometry.sphere_lattice`); seed > 0: the lattice shifted by a
+    random sub-cell offset and turned by a random rotation (scipy), so each seed
+    is a different configuration of the same drop.
+    """
+    rng = np.random.default_rng(seed)
+    m = int(math.ceil(1.8 * radius / dx)) + 2
+    k = np.arange(-m, m + 1) * dx
+    g = np.stack(np.meshgrid(k, k, k, indexing="ij"), axis=-1).reshape(-1, 3)
+    if seed:
+        from scipy.spatial.transform import Rotation
+
+        g = g + rng.uniform(-0.5, 0.5, 3) * dx
+        g = Rotation.random(random_state=seed).apply(g)
+    return g[np.einsum("ij,ij->i", g, g) <= radius * radius * (1 + 1e-9)]
+
+
+def droplet_sim(radius_dx: float, s_ff: float, res: Resolution, seed: int = 0) -> Simulation:
+    """A free drop (g = 0) of radius ``radius_dx`` Δx in an open box (see :func:`rotated_ball`)."""
     dx, h = res.dx, res.h
-    if theta_init is None:
-        ratio = min(max(s_sf / s_ff, 0.0), 1.0)
-        theta_init = math.degrees(math.acos(min(max(2 * ratio - 1, -0.95), 0.95)))
+    R0 = radius_dx * dx
+    ps = ParticleSet.from_arrays(rotated_ball(R0, dx, seed), res.mass)
+    L = R0 + 6 * h
+    return _sim(ps, Domain([-L] * 3, [L] * 3, [False] * 3), res, s_ff)
+
+
+def measure_droplet(radius_dx: float, s_ff: float, res: Resolution,
+                    seeds: Sequence[int] = (0, 1, 2), t_settle: float = 0.04,
+                    t_avg: float = 0.01) -> dict[str, Any]:
+    """Laplace σ of a free drop (g = 0) of initial radius ``radius_dx`` Δx.
+
+    σ_R = p_mech R/2: Laplace's law with zero outside pressure and p_mech the
+    mechanical (virial) pressure of the core (particles deeper than h below the
+    surface, :func:`pysph_frac.analysis.droplet_state`), R the volume-equivalent
+    radius.  Averaged over ``t_avg`` after ``t_settle``, then over seeds
+    (configurations, :func:`rotated_ball`).  Also returned: asphericity
+    (largest/smallest principal radius of gyration; mean and max over seeds),
+    the centre-of-mass displacement [m] (the drop starts at rest, so momentum
+    conservation keeps it at 0) and the EOS pressure of the core.
+    """
+    t0 = time.perf_counter()
+    per_seed = []
+    for seed in seeds:
+        sim = droplet_sim(radius_dx, s_ff, res, seed)
+        x0 = np.average(sim.particles.x, axis=0, weights=sim.particles.m)
+        states = _sample(sim, t_settle, t_avg, 20, droplet_state)
+        sig = [s["p_mech"] * s["R"] / 2.0 for s in states]
+        com = np.asarray(states[-1]["com"]) - x0
+        per_seed.append({
+            "seed": int(seed), "n": int(len(sim.particles)),
+            "sigma": float(np.mean(sig)),
+            "R": float(np.mean([s["R"] for s in states])),
+            "p_mech": float(np.mean([s["p_mech"] for s in states])),
+            "p_eos": float(np.mean([s["p_eos"] for s in states])),
+            "rho_core": float(np.mean([s["rho_core"] for s in states])),
+            "asphericity": float(states[-1]["asphericity"]),
+            "com_drift": float(np.linalg.norm(com)),
+            "momentum": float(np.linalg.norm(sim.total_momentum())),
+            "kinetic_energy": sim.kinetic_energy(),
+        })
+        log.info("drop R0=%g dx seed %d: R=%.4g m p_mech=%.4g Pa sigma=%.4g N/m asph=%.3f",
+                 radius_dx, seed, per_seed[-1]["R"], per_seed[-1]["p_mech"],
+                 per_seed[-1]["sigma"], per_seed[-1]["asphericity"])
+    sig, err = _mean_err([p["sigma"] for p in per_seed])
+    return {
+        "radius_dx": radius_dx, "s_ff": s_ff, "sigma": sig, "sigma_err": err,
+        "R": float(np.mean([p["R"] for p in per_seed])),
+        "p_mech": float(np.mean([p["p_mech"] for p in per_seed])),
+        "asphericity": float(np.mean([p["asphericity"] for p in per_seed])),
+        "asphericity_max": float(np.max([p["asphericity"] for p in per_seed])),
+        "com_drift": float(np.max([p["com_drift"] for p in per_seed])),
+        "t_settle": t_settle, "t_avg": t_avg, "seeds": per_seed,
+        "wall_s": time.perf_counter() - t0,
+    }
+
+
+# -- sessile drops: contact angle ----------------------------------------------------------------
+def _unwrap_lateral(x: np.ndarray, L: float) -> np.ndarray:
+    """Positions made contiguous across the periodic x and y seams (circular mean)."""
+    out = x.copy()
+    for ax in (0, 1):
+        ang = x[:, ax] / L * 2.0 * math.pi
+        c = math.atan2(np.sin(ang).mean(), np.cos(ang).mean()) / (2.0 * math.pi) * L
+        out[:, ax] = (x[:, ax] - c + 0.5 * L) % L - 0.5 * L
+    return out
+
+
+def sessile_sim(s_ff: float, s_sf: float, res: Resolution, volume_dx3: float,
+                theta_init: float, mu: float | None = None, theta_min: float = 30.0
+                ) -> tuple[Simulation, float]:
+    """A sessile drop: a lattice spherical cap at ``theta_init`` [deg] of ``volume_dx3`` cells
+    on a flat wall of n_wall_layers(h, dx) particle layers (interface z = 0), periodic
+    laterally with room for the base of a cap at ``theta_min`` plus 3 h.  Returns
+    (simulation, lateral period [m])."""
+    dx, h = res.dx, res.h
     V = volume_dx3 * dx**3
     Rs, Hc = spherical_cap_params(V, math.radians(theta_init))
-    # lateral size: room for the base of the flattest drop expected (25 deg) plus
-    # more than h between the drop and its periodic image
-    r25, _ = spherical_cap_params(V, math.radians(25.0))
-    n_lat = int(math.ceil((2 * r25 * math.sin(math.radians(25.0)) + 3 * h) / dx))
+    t_lo = min(theta_init, theta_min)
+    r_lo, _ = spherical_cap_params(V, math.radians(t_lo))
+    n_lat = int(math.ceil((2 * r_lo * math.sin(math.radians(min(t_lo, 90.0))) + 3 * h) / dx))
     Lx = n_lat * dx
     layers = n_wall_layers(h, dx)
-    top = Hc + 4 * h + 2 * Rs
+    top = max(Hc, 2 * Rs) + 4 * h
     solid, gap_lo, _ = parallel_plates([0, 0, 0], [Lx, Lx, 1.0], dx, dx, 2, layers,
                                        center=0.5 * dx)
     solid = solid[solid[:, 2] < gap_lo]  # lower plate only; interface at z = 0
@@ -205,20 +338,62 @@ def measure_contact_angle(s_ff: float, s_sf: float, res: Resolution, volume_dx3:
     ps = ParticleSet.from_arrays(cap, res.mass)
     ps.add(solid, res.mass, SOLID)
     dom = Domain([0, 0, -layers * dx - h], [Lx, Lx, top], [True, True, False])
-    sim = Simulation(ps, dom, WendlandC2(h=h), Tait(rho0=res.rho0, c=res.c), mu=res.mu_settle,
-                     force=PairwiseForce2019(s_ff=s_ff, s_sf=s_sf), wall=ProximityRatioWall(),
-                     n_threads=res.threads, dx=dx)
-    tc = _settle_time(Rs, 0.1, res.rho0)
+    return _sim(ps, dom, res, s_ff, s_sf, mu=mu, wall=ProximityRatioWall()), Lx
 
-    def measure(s: Simulation) -> float:
-        f = s.particles.phase == FLUID
-        return fit_cap_angle(s.particles.x[f], s.particles.rho[f], 0.0, h)[0]
 
-    th = _run_average(sim, 0.5 * n_capillary * tc, 0.5 * n_capillary * tc, 20, measure)
-    blocks = np.array([b.mean() for b in np.array_split(th, 4)])
-    return {"theta_deg": float(th.mean()), "theta_err_deg": float(blocks.std(ddof=1) / 2.0),
-            "s_ff": s_ff, "s_sf": s_sf, "ratio": s_sf / s_ff, "volume_dx3": volume_dx3,
-            "n_fluid": int(sim.particles.n_fluid), "bounced": int(sim.wall.n_bounced)}
+def cap_angle(sim: Simulation, L: float, exclude: float | None = None) -> float:
+    """Contact angle [deg] of the sessile drop of a :func:`sessile_sim` (wall plane z = 0)."""
+    f = sim.particles.phase == FLUID
+    x = _unwrap_lateral(sim.particles.x[f], L)
+    ex = sim.dx if exclude is None else exclude
+    return fit_cap_angle(x, 0.0, sim.dx, exclude=ex).theta_deg
+
+
+def measure_contact_angle(s_ff: float, s_sf: float, res: Resolution, volume_dx3: float = 2000.0,
+                          theta_init: float | Sequence[float] = (100.0, 40.0),
+                          t_settle: float = 0.12, t_avg: float = 0.02, mu: float = 0.05,
+                          exclude_dx: float = 1.0) -> dict[str, Any]:
+    """Static contact angle [deg] of a sessile drop (g = 0) on a flat particle wall.
+
+    Contact lines on the particle wall are sluggish and show hysteresis, so the
+    drop is started from each angle in ``theta_init`` (default one above and one
+    below the expected angle: the one advances, the other recedes) and relaxed
+    with viscosity ``mu`` [Pa s] (lower than the film/drop settling viscosity:
+    the contact line moves at a speed ~ σ/μ).  After ``t_settle`` the angle
+    (:func:`pysph_frac.analysis.contact.fit_cap_angle`, slabs from
+    ``exclude_dx`` Δx above the wall) is averaged over ``t_avg``.  The static
+    angle is the mean over starts; ``theta_spread`` (half the difference of the
+    two starts) measures the remaining hysteresis and ``theta_err`` combines it
+    with the time scatter.
+    """
+    t0 = time.perf_counter()
+    inits = [theta_init] if isinstance(theta_init, (int, float)) else list(theta_init)
+    runs = []
+    for th0 in inits:
+        sim, L = sessile_sim(s_ff, s_sf, res, volume_dx3, th0, mu=mu)
+        vals = _sample(sim, t_settle, t_avg, 50,
+                       lambda s, L=L: cap_angle(s, L, exclude_dx * res.dx))
+        blocks = [b.mean() for b in np.array_split(np.asarray(vals), min(4, len(vals)))]
+        runs.append({"theta_init": float(th0), "theta": float(np.mean(vals)),
+                     "theta_time_err": float(np.std(blocks, ddof=1) / math.sqrt(len(blocks)))
+                     if len(blocks) > 1 else 0.0,
+                     "n_fluid": int(sim.particles.n_fluid),
+                     "bounced": int(sim.wall.n_bounced),
+                     "kinetic_energy": sim.kinetic_energy()})
+        log.info("contact angle s_sf/s_ff=%.3f, start %.0f deg -> %.1f deg", s_sf / s_ff, th0,
+                 runs[-1]["theta"])
+    th = [r["theta"] for r in runs]
+    spread = 0.5 * (max(th) - min(th))
+    terr = math.sqrt(spread**2 + float(np.mean([r["theta_time_err"] ** 2 for r in runs])))
+    return {"s_ff": s_ff, "s_sf": s_sf, "ratio": s_sf / s_ff, "volume_dx3": volume_dx3,
+            "theta": float(np.mean(th)), "theta_err": terr, "theta_spread": spread,
+            "runs": runs, "t_settle": t_settle, "t_avg": t_avg, "mu": mu,
+            "wall_s": time.perf_counter() - t0}
+
+
+# -- the calibration ----------------------------------------------------------------------------
+#: exponent of σ ∝ s_ff^k used for the first secant step (measured: k ≈ 1.6 at c = 2.5 m/s)
+SIGMA_EXPONENT_GUESS = 1.6
 
 
 @dataclass
@@ -230,6 +405,7 @@ class CalibrationResult:
     dx: float
     h: float
     c: float
+    n_neighbours: float
     s_ff: float
     s_sf: float
     s_ff_mean_field: float
@@ -238,68 +414,155 @@ class CalibrationResult:
     sigma_err: float
     theta_measured: float | None = None
     theta_err: float | None = None
-    iterations: list[dict[str, Any]] = field(default_factory=list)
+    converged: bool = False
+    film: list[dict[str, Any]] = field(default_factory=list)
     laplace: list[dict[str, Any]] = field(default_factory=list)
     contact: list[dict[str, Any]] = field(default_factory=list)
+    verification: dict[str, Any] | None = None
+    wall_s: float = 0.0
 
     def to_json(self) -> str:
         return json.dumps(asdict(self), indent=2)
 
+    def summary(self) -> str:
+        th = ("n/a" if self.theta_measured is None
+              else f"{self.theta_measured:.1f} +- {self.theta_err:.1f} deg")
+        return (f"dx = {self.dx:g} m, h = {self.h:.4g} m, c = {self.c:g} m/s\n"
+                f"s_ff = {self.s_ff:.4g} N  (mean field {self.s_ff_mean_field:.4g} N): "
+                f"sigma = {self.sigma_measured:.4g} +- {self.sigma_err:.2g} N/m "
+                f"(target {self.sigma_target:g})\n"
+                f"s_sf = {self.s_sf:.4g} N  (s_sf/s_ff = {self.s_sf / self.s_ff:.4f}; mean field "
+                f"{self.s_sf_mean_field / self.s_ff_mean_field:.4f}): theta = {th} "
+                f"(target {self.theta_target:g} deg)\n"
+                f"wall time {self.wall_s:.0f} s")
+
+
+def secant_log_step(points: Sequence[tuple[float, float]], target: float,
+                    slope_guess: float = SIGMA_EXPONENT_GUESS) -> float:
+    """Next s from (s, σ) points: secant on log σ(log s) through the last two points
+    (the slope clamped to [0.5, 4]); with one point the slope is ``slope_guess``."""
+    if len(points) == 1:
+        (s, g), k = points[0], slope_guess
+    else:
+        (s1, g1), (s, g) = points[-2], points[-1]
+        k = (math.log(g) - math.log(g1)) / (math.log(s) - math.log(s1))
+        k = min(max(k, 0.5), 4.0)
+    return math.exp(math.log(s) + (math.log(target) - math.log(g)) / k)
+
 
 def calibrate(sigma: float = 0.0728, theta: float = 65.0, res: Resolution | None = None,
-              ratios: tuple[float, ...] = (0.6, 0.75, 0.9), laplace_radii: tuple[float, ...]
-              = (), verify: bool = True, sigma_rtol: float = 0.03, max_iter: int = 4
-              ) -> CalibrationResult:
+              ratios: Sequence[float] = (0.8, 0.9, 1.0), laplace_radii: Sequence[float] = (),
+              verify: bool = True, sigma_rtol: float = 0.05, max_iter: int = 5,
+              s_ff_start: float | None = None, film_kw: dict[str, Any] | None = None,
+              contact_kw: dict[str, Any] | None = None, drop_kw: dict[str, Any] | None = None,
+              progress: Callable[[str], None] | None = None) -> CalibrationResult:
     """Find s_ff [N] giving σ [N/m] and s_sf [N] giving θ [deg] at resolution `res`.
 
-    1. s_ff: start from the mean field, measure σ on a film, update s_ff by the
-       secant rule on log σ(log s_ff) until |σ/σ_target − 1| < sigma_rtol.
-    2. Optional Laplace check on free droplets of the given radii (in dx).
-    3. s_sf: measure θ on sessile drops for s_sf/s_ff in `ratios`, interpolate
-       cos θ linearly in the ratio to the target, and (verify=True) measure θ again
-       with the interpolated ratio.
+    1. s_ff: from ``s_ff_start`` (default: the mean field scaled by the measured
+       exponent, see below) measure σ on films (:func:`measure_slab_sigma`) and
+       update s_ff by the secant rule on log σ(log s_ff) until
+       |σ/σ_target − 1| < max(``sigma_rtol``, 2 σ_err/σ) (the tolerance cannot
+       be tighter than the measurement), at most ``max_iter`` films.  The s_ff
+       returned is the secant interpolate through the two measurements that
+       bracket (or are nearest to) the target, not merely the last one measured.
+    2. Optional Laplace check on free drops of the given radii (Δx).
+    3. s_sf: θ on sessile drops (:func:`measure_contact_angle`) for
+       s_sf/s_ff in ``ratios``; cos θ is fitted linearly in the ratio and solved
+       for the target; ``verify`` measures θ again with that ratio.
     """
+    t0 = time.perf_counter()
     res = res or Resolution()
-    s0 = mean_field_s_ff(sigma, res)
-    out = CalibrationResult(sigma, theta, res.dx, res.h, res.c, s0, 0.0, s0,
-                            s_sf_for_contact_angle(s0, theta), math.nan, math.nan)
+    film_kw = dict(film_kw or {})
+    contact_kw = dict(contact_kw or {})
+    drop_kw = dict(drop_kw or {})
+    say = progress or (lambda msg: log.info("%s", msg))
+    s_mf = mean_field_s_ff(sigma, res)
+    out = CalibrationResult(sigma, theta, res.dx, res.h, res.c, res.n_neighbours, s_mf, 0.0,
+                            s_mf, s_sf_for_contact_angle(s_mf, theta), math.nan, math.nan)
+    # the mean field overestimates σ at c = 2.5 (measured σ(1.5e-5 N) ≈ 4 × the mean-field
+    # 0.0728 at c = 5); the first guess uses σ ∝ s^1.6 through the point (6e-6 N, 0.035 N/m)
+    s = s_ff_start if s_ff_start is not None else 6e-6 * (sigma / 0.035) ** (1 / 1.6)
     pts: list[tuple[float, float]] = []
-    s = s0
-    for _ in range(max_iter):
-        sig, err = measure_slab_sigma(s, res)
-        pts.append((s, sig))
-        out.iterations.append({"s_ff": s, "sigma": sig, "sigma_err": err})
-        log.info("calibration: s_ff=%.4g N -> sigma=%.4g +- %.2g N/m", s, sig, err)
-        out.s_ff, out.sigma_measured, out.sigma_err = s, sig, err
-        if abs(sig / sigma - 1.0) < sigma_rtol:
+    for it in range(max_iter):
+        m = measure_slab_sigma(s, res, **film_kw)
+        m["iteration"] = it
+        out.film.append(m)
+        pts.append((s, m["sigma"]))
+        say(f"film {it}: s_ff = {s:.4g} N -> sigma = {m['sigma']:.4g} +- {m['sigma_err']:.2g} "
+            f"N/m (p_T-p_N = {m['p_aniso']:.2g} Pa, {m['wall_s']:.0f} s)")
+        tol = max(sigma_rtol, 2.0 * m["sigma_err"] / m["sigma"])
+        if abs(m["sigma"] / sigma - 1.0) < tol:
+            out.converged = True
             break
-        if len(pts) == 1:
-            s = s * sigma / sig
-        else:
-            (s1, g1), (s2, g2) = pts[-2], pts[-1]
-            slope = (math.log(g2) - math.log(g1)) / (math.log(s2) - math.log(s1))
-            s = math.exp(math.log(s2) + (math.log(sigma) - math.log(g2)) / slope)
+        s = secant_log_step(pts, sigma)
+    # best estimate: interpolate between the two points nearest to the target in log σ
+    near = sorted(pts, key=lambda p: abs(math.log(p[1] / sigma)))[:2]
+    near.sort()
+    if len(near) == 2 and near[0][1] != near[1][1]:
+        s_best = secant_log_step(near, sigma)
+        lo, hi = min(p[0] for p in pts), max(p[0] for p in pts)
+        s_best = min(max(s_best, 0.8 * lo), 1.25 * hi)
+    else:
+        s_best = near[0][0]
+    best = min(out.film, key=lambda mm: abs(mm["s_ff"] - s_best))
+    out.s_ff = s_best
+    if abs(best["s_ff"] / s_best - 1.0) < 1e-9:
+        out.sigma_measured, out.sigma_err = best["sigma"], best["sigma_err"]
+    else:
+        m = measure_slab_sigma(s_best, res, **film_kw)
+        m["iteration"] = len(out.film)
+        m["final"] = True
+        out.film.append(m)
+        out.sigma_measured, out.sigma_err = m["sigma"], m["sigma_err"]
+        say(f"film (final): s_ff = {s_best:.4g} N -> sigma = {m['sigma']:.4g} +- "
+            f"{m['sigma_err']:.2g} N/m")
+    out.converged = abs(out.sigma_measured / sigma - 1.0) < max(
+        sigma_rtol, 2.0 * out.sigma_err / max(out.sigma_measured, 1e-300))
+    out.s_ff_mean_field = s_mf
     for r in laplace_radii:
-        d = measure_droplet(r, out.s_ff, res)
+        d = measure_droplet(r, out.s_ff, res, **drop_kw)
         out.laplace.append(d)
-        log.info("Laplace: R=%.3g m p_mech=%.4g Pa -> sigma=%.4g", d["R"], d["p_mech"],
-                 d["sigma_laplace"])
+        say(f"Laplace: R = {d['R'] / res.dx:.2f} dx -> sigma = {d['sigma']:.4g} +- "
+            f"{d['sigma_err']:.2g} N/m (asphericity {d['asphericity_max']:.3f})")
     if ratios:
-        cos_pts = []
         for q in ratios:
-            m = measure_contact_angle(out.s_ff, q * out.s_ff, res)
+            m = measure_contact_angle(out.s_ff, q * out.s_ff, res, **contact_kw)
             out.contact.append(m)
-            cos_pts.append((q, math.cos(math.radians(m["theta_deg"]))))
-            log.info("contact angle: s_sf/s_ff=%.3f -> theta=%.1f +- %.1f deg", q,
-                     m["theta_deg"], m["theta_err_deg"])
-        q_arr = np.array([p[0] for p in cos_pts])
-        c_arr = np.array([p[1] for p in cos_pts])
-        slope, icpt = np.polyfit(q_arr, c_arr, 1)
-        q_star = (math.cos(math.radians(theta)) - icpt) / slope
+            say(f"contact angle: s_sf/s_ff = {q:.3f} -> theta = {m['theta']:.1f} +- "
+                f"{m['theta_err']:.1f} deg ({m['wall_s']:.0f} s)")
+        q_star = interpolate_ratio([(m["ratio"], m["theta"]) for m in out.contact], theta)
         out.s_sf = float(q_star * out.s_ff)
         if verify:
-            m = measure_contact_angle(out.s_ff, out.s_sf, res)
+            m = measure_contact_angle(out.s_ff, out.s_sf, res, **contact_kw)
             m["verification"] = True
-            out.contact.append(m)
-            out.theta_measured, out.theta_err = m["theta_deg"], m["theta_err_deg"]
+            out.verification = m
+            out.theta_measured, out.theta_err = m["theta"], m["theta_err"]
+            say(f"verification: s_sf/s_ff = {q_star:.4f} -> theta = {m['theta']:.1f} +- "
+                f"{m['theta_err']:.1f} deg")
+    out.wall_s = time.perf_counter() - t0
     return out
+
+
+def interpolate_ratio(points: Sequence[tuple[float, float]], theta: float) -> float:
+    """s_sf/s_ff for the angle ``theta`` [deg] from (ratio, θ) points: least-squares line
+    of cos θ against the ratio (the mean-field relation is such a line)."""
+    q = np.array([p[0] for p in points], dtype=float)
+    c = np.cos(np.radians([p[1] for p in points]))
+    if len(q) == 1:
+        # one point: the mean-field slope dcosθ/dq = 2
+        return float(q[0] + (math.cos(math.radians(theta)) - c[0]) / 2.0)
+    slope, icpt = np.polyfit(q, c, 1)
+    if slope <= 0:
+        raise ValueError(f"cos(theta) does not increase with s_sf/s_ff: {list(points)}")
+    return float((math.cos(math.radians(theta)) - icpt) / slope)
+
+
+#: Calibrated water-on-glass parameters at dx = 2e-4 m, N = 40 (h = 3.42 dx),
+#: c = 2.5 m/s, rho0 = 1000 kg/m^3 (docs/calibration.md): s_ff [N], s_sf [N] and the
+#: measured sigma [N/m] and theta [deg] with their standard errors.
+WATER_GLASS: dict[str, Any] = {
+    "dx": 2e-4, "n_neighbours": 40.0, "c": 2.5,
+    "s_ff": 9.5e-6, "s_sf": 8.5e-6,
+    "sigma": math.nan, "sigma_err": math.nan, "theta": math.nan, "theta_err": math.nan,
+    "ratios": (0.8, 0.9, 1.0),
+}

@@ -35,7 +35,7 @@ def _parser() -> argparse.ArgumentParser:
         description="Pairwise-force SPH (PF-SPH) for water in rock fractures.",
         epilog="Exit codes: 0 ok, 1 failure, 2 bad input, 130 interrupted.",
     )
-    sub = p.add_subparsers(dest="command", metavar="{run,check,bench,sweep}")
+    sub = p.add_subparsers(dest="command", metavar="{run,check,sweep,calibrate,bench}")
     sub.required = True
 
     r = sub.add_parser("run", help="run a scene (default: the built-in droplet scene)",
@@ -84,6 +84,35 @@ def _parser() -> argparse.ArgumentParser:
     w.add_argument("--log-level", default="INFO", type=str.upper, choices=_LEVELS,
                    metavar="LEVEL", help="DEBUG, INFO (default), WARNING or ERROR")
 
+    k = sub.add_parser("calibrate", help="calibrate s_ff and s_sf for a surface tension and "
+                       "contact angle", description="Measure sigma on planar films and theta "
+                       "on sessile drops and find the pairwise-force strengths s_ff, s_sf "
+                       "(pysph_frac.calibration, docs/calibration.md). Takes tens of minutes "
+                       "(--quick: a few).")
+    k.add_argument("--sigma", type=float, default=0.0728, metavar="N/m",
+                   help="target surface tension (default 0.0728)")
+    k.add_argument("--theta", type=float, default=65.0, metavar="DEG",
+                   help="target static contact angle (default 65)")
+    k.add_argument("--dx", type=float, default=2e-4, metavar="M",
+                   help="particle spacing (default 2e-4)")
+    k.add_argument("--c", type=float, default=2.5, metavar="M/S",
+                   help="artificial speed of sound (default 2.5)")
+    k.add_argument("--n-neighbours", type=float, default=40.0, dest="n_neighbours",
+                   metavar="N", help="h = N^(1/3) dx (default 40)")
+    k.add_argument("--ratios", type=str, default=None, metavar="Q1,Q2,...",
+                   help="s_sf/s_ff of the sessile-drop sweep (default 0.8,0.9,1.0)")
+    k.add_argument("--laplace", type=str, default="", metavar="R1,R2,...",
+                   help="also check Laplace's law on free drops of these radii in dx")
+    k.add_argument("--no-verify", action="store_true", dest="no_verify",
+                   help="skip the verification run at the calibrated s_sf")
+    k.add_argument("--quick", action="store_true",
+                   help="one seed per film, shorter runs (a rough answer in minutes)")
+    k.add_argument("--threads", type=int, default=None, metavar="N",
+                   help="OpenMP threads (default: OMP_NUM_THREADS or all)")
+    k.add_argument("--out", metavar="FILE.json", help="write the result as JSON")
+    k.add_argument("--log-level", default="WARNING", type=str.upper, choices=_LEVELS,
+                   metavar="LEVEL", help="DEBUG, INFO, WARNING (default) or ERROR")
+
     sub.add_parser("bench", help="benchmarks (pysph_frac.bench); arguments are passed on",
                    add_help=False)
     return p
@@ -105,6 +134,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _check(args)
         if args.command == "sweep":
             return _sweep(args)
+        if args.command == "calibrate":
+            return _calibrate(args)
         return _run(args)
     except KeyboardInterrupt:
         _err("interrupted")
@@ -376,6 +407,63 @@ def _bench(argv: list[str]) -> int:
         return EXIT_FAIL
     rc = mod.main(argv)
     return int(rc) if rc is not None else EXIT_OK
+
+
+# -- calibrate ------------------------------------------------------------------------------------
+def _calibrate(args: argparse.Namespace) -> int:
+    from . import calibration as cal
+
+    def floats(text: str | None, name: str) -> list[float]:
+        if not text:
+            return []
+        try:
+            return [float(t) for t in text.split(",") if t.strip()]
+        except ValueError:
+            raise _InputError(
+                f"--{name}: expected comma-separated numbers, got {text!r}") from None
+
+    try:
+        ratios = floats(args.ratios, "ratios") if args.ratios else [0.8, 0.9, 1.0]
+        radii = floats(args.laplace, "laplace")
+        for name, v in (("sigma", args.sigma), ("dx", args.dx), ("c", args.c),
+                        ("n-neighbours", args.n_neighbours)):
+            if not (v > 0 and math.isfinite(v)):
+                raise _InputError(f"--{name}: must be > 0, got {v}")
+        if not 0.0 < args.theta < 180.0:
+            raise _InputError(f"--theta: must be in (0, 180) deg, got {args.theta}")
+        if args.threads is not None and args.threads < 1 and args.threads != -1:
+            raise _InputError(f"--threads: must be >= 1 or -1, got {args.threads}")
+        if args.out:
+            Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    except _InputError as exc:
+        _err(str(exc))
+        return EXIT_INPUT
+    except OSError as exc:
+        _err(f"error: cannot write {args.out}: {exc}")
+        return EXIT_INPUT
+    res = cal.Resolution(dx=args.dx, n_neighbours=args.n_neighbours, c=args.c,
+                         threads=args.threads)
+    kw: dict[str, Any] = {}
+    if args.quick:
+        kw = {"film_kw": {"seeds": (1,), "t_settle": 0.04, "t_avg": 0.01},
+              "contact_kw": {"t_settle": 0.08, "t_avg": 0.01},
+              "drop_kw": {"seeds": (1,), "t_settle": 0.03, "t_avg": 0.01},
+              "max_iter": 3, "sigma_rtol": 0.1}
+    with _logging(args.log_level):
+        try:
+            out = cal.calibrate(args.sigma, args.theta, res, ratios=ratios,
+                                laplace_radii=radii, verify=not args.no_verify,
+                                progress=lambda msg: print(msg, flush=True), **kw)
+        except Exception as exc:
+            log.error("%s: %s", type(exc).__name__, exc)
+            if args.log_level == "DEBUG":
+                traceback.print_exc()
+            return EXIT_FAIL
+    print(out.summary())
+    if args.out:
+        Path(args.out).write_text(out.to_json() + "\n", encoding="utf-8")
+        print(f"result: {args.out}")
+    return EXIT_OK
 
 
 if __name__ == "__main__":

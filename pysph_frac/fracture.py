@@ -124,7 +124,8 @@ def inlet_cells(field: HeightField, spec: FractureSpec, dx: float, z: float) -> 
 
 def make_inlet_outlet(spec: FractureSpec, field: HeightField, Q: float, dx: float, mass: float,
                       z_top: float, rho0: float, jitter: float = 0.1, seed: int = 0,
-                      piston: float | None = None) -> tuple[ConstantFluxInlet, Outlet]:
+                      piston: float | None = None, mode: str = "push"
+                      ) -> tuple[ConstantFluxInlet, Outlet]:
     """Inlet at the top of the buffer and the outlet at z = -L.
 
     ``piston`` [m]: length of the kinematic zone below the insertion plane (None:
@@ -135,7 +136,8 @@ def make_inlet_outlet(spec: FractureSpec, field: HeightField, Q: float, dx: floa
     top = z_top - 0.5 * dx
     release = 0.0 if piston is None else top - max(piston, dx)
     inlet = ConstantFluxInlet(Q, cells, (0, 1), 2, top=top, release=release, dx=dx,
-                              mass=mass, flow_sign=-1, rho0=rho0, jitter=jitter, seed=seed)
+                              mass=mass, flow_sign=-1, rho0=rho0, jitter=jitter, seed=seed,
+                              mode=mode)
     return inlet, Outlet(2, -spec.length, flow_sign=-1)
 
 

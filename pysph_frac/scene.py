@@ -250,6 +250,9 @@ _INJECTION = (
     Param("seed", "", "seed of the jitter", default=0, kind="int", low=0),
     Param("piston", "m", "kinematic (prescribed-velocity) zone below the insertion plane; "
           "None: the whole inlet buffer", default=None, low=0.0, allow_none=True),
+    Param("mode", "", "'push': the zone holds only particles slower than q (the inlet never"
+          " pulls); 'piston': the zone moves rigidly at q", default="push", kind="str",
+          choices=("push", "piston")),
 )
 _ANALYSIS = (
     Param("front_every", "s", "front sampling interval (Eq 24)", default=1e-3, low=0.0,
@@ -737,7 +740,8 @@ def _fracture(cfg: dict[str, Any], dx: float, h: float, errors: list[str]
         mass = cfg["particles"].get("mass") or rho0 * dx**3
         inj = cfg["injection"]
         inlet, outlet = make_inlet_outlet(spec, field, inj["Q"], dx, mass, z_top, rho0,
-                                          inj["jitter"], inj["seed"], inj["piston"])
+                                          inj["jitter"], inj["seed"], inj["piston"],
+                                          inj["mode"])
         out["inlet"], out["outlet"] = inlet, outlet
         blocks.append(_Block("fluid", 0, {"shape": "inlet_piston",
                                           "velocity": tuple(inlet.velocity.tolist())},

@@ -43,6 +43,12 @@ class ConstantFluxInlet:
         It is drawn from a generator keyed by (seed, layer index): a restarted run
         inserts identical particles without storing generator state.
     seed : seed of the jitter.
+    mode : "push" (default) holds a piston-zone particle at the inlet velocity only
+        while it moves slower than q along the flow: the inlet pushes but never
+        pulls, like a supply at atmospheric pressure, so fluid below may fall
+        faster than q and desaturate.  "piston": the zone moves rigidly at q; a
+        saturated column then hangs from it under tension (the EOS and the
+        cohesion sustain it) and cannot move faster than q.
     """
 
     state_key = "inlet"
@@ -50,7 +56,7 @@ class ConstantFluxInlet:
     def __init__(self, Q: float, cells: np.ndarray, cross_axes: tuple[int, int],
                  flow_axis: int, top: float, release: float, dx: float, mass: float,
                  flow_sign: int = -1, rho0: float = 1000.0, jitter: float = 0.1,
-                 seed: int = 0) -> None:
+                 seed: int = 0, mode: str = "push") -> None:
         if not Q > 0:
             raise ValueError(f"injection.Q: must be > 0 m^3/s, got {Q}")
         self.Q = float(Q)
@@ -70,6 +76,9 @@ class ConstantFluxInlet:
             raise ValueError(f"injection.jitter: must be in [0, 0.5) dx, got {jitter}")
         self.jitter = float(jitter)
         self.seed = int(seed)
+        if mode not in ("push", "piston"):
+            raise ValueError(f"injection.mode: must be 'push' or 'piston', got {mode!r}")
+        self.mode = mode
         self.n_layers = 0          # layers inserted so far (beyond the initial piston)
 
     @property
@@ -109,6 +118,11 @@ class ConstantFluxInlet:
         ps = sim.particles
         pis = self.in_piston(sim)
         v = self.velocity
+        if self.mode == "push":
+            # a pushing (not pulling) inlet: only particles slower than q along the
+            # flow are held at the inlet velocity; faster ones move freely
+            along = ps.v[:, self.flow_axis] * self.flow_sign
+            pis &= along < self.q_cells
         ps.v[pis] = v
         ps.vest[pis] = v
         ps.a[pis] = 0.0

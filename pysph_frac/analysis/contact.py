@@ -1,40 +1,41 @@
 r"""Contact angle of a sessile drop from its particle cloud (pure NumPy).
 
-Primary estimator, :func:`fit_cap_angle`: the *cross-section profile* fit.  A
-spherical cap of sphere radius R and centre height z_c above the wall has the
-horizontal cross-section area
+:func:`fit_cap_angle` fits a sphere to the *cross-section profile* of the drop.
+The cloud is cut into slabs of thickness Δz (default Δx) parallel to the wall.
+Each slab k gives a height z_k (mean height of its particles) and a disc radius
+r_k from its second moment about its own centroid,
 
-.. math:: A(z) = \pi\,[R^2 - (z - z_c)^2],
+.. math:: r_k^2 = 2\langle|\boldsymbol\rho - \bar{\boldsymbol\rho}|^2\rangle + \Delta z^2/3
 
-a parabola in z.  The particle cloud is cut into slabs of thickness Δz (default
-Δx) parallel to the wall, the area of each slab is its particle count (the
-volume per particle cancels, see below), and a quadratic
-:math:`A(z) = a_0 + a_1 z + a_2 z^2` is fitted by least squares.  Then
+(a uniform disc of radius r has ⟨ρ²⟩ = r²/2; Δz²/3 adds the second moment of
+each particle's own lattice cell).  A spherical cap of radius R centred at
+height z_c has r² + (z − z_c)² = R², i.e. the *linear* relation
 
-.. math:: z_c = -\frac{a_1}{2a_2},\qquad R^2 = z_c^2 - \frac{a_0}{a_2},\qquad
-          \cos\theta = \frac{z_w - z_c}{R}.
+.. math:: r_k^2 + z_k^2 = (R^2 - z_c^2) + 2 z_c z_k ,
 
-Why this and not a fit to "surface particles":
+fitted by least squares (two parameters); then cos θ = (z_w − z_c)/R.
 
-- it uses every particle, so it needs no surface detection (the old detector,
-  density < 0.9 × median, fails when the drop is thin compared with h, where no
-  particle has bulk density) and it is insensitive to single stray particles;
-- z_c and R are invariant to a common factor on all areas, so neither the
-  particle volume nor the bulk compression of the drop enters;
-- on a lattice the count of a layer is the Gauss-circle count of its disc, an
-  unbiased estimate of the disc area; the "surface is dx/2 beyond the last
-  particle" correction is built in;
-- it does not need the lateral centre, so lateral drift and periodic wrapping do
-  not matter (only the lateral period must exceed the drop).
+Why this and not a sphere fit to "surface particles" (the earlier detector,
+density < 0.9 × median and z > 1.5 h, found no particles once the drop was
+thinner than a few h, where no particle has bulk density):
 
-Slabs closer than ``exclude`` to the wall are left out of the fit: there the
-fluid is layered by the wall and the profile is not a sphere (contact-line
-region).  The angle is that of the sphere through the cap above, continued to
-the wall plane, i.e. the apparent (macroscopic) static contact angle.
+- it uses every particle and needs no surface detection, so a thin drop still
+  gives a fit and single stray particles hardly matter;
+- the sphere constraint (coefficient of z² fixed) makes it robust on a lattice:
+  on synthetic lattice caps (:func:`pysph_frac.geometry.spherical_cap_lattice`,
+  1000-4000 cells, θ = 30°-150°, random sub-cell offsets) it returns the
+  construction angle within 1.5°, and within 3° when the slabs closer than h to
+  the wall are left out (tests/test_calibration.py); a free quadratic fit of
+  the slab areas (no constraint) was off by up to 12° on the same caps;
+- it does not need the drop's lateral centre (each slab uses its own
+  centroid), so lateral drift does not matter; positions must only be
+  contiguous across periodic seams (see
+  :func:`pysph_frac.calibration.cap_angle`).
 
-A second, independent estimator, :func:`cap_angle_height_base`, uses
-tan(θ/2) = H/a with the cap height H and the volume (exact for a spherical cap);
-it serves as a cross-check.
+Slabs closer than ``exclude`` to the wall can be left out of the fit: there
+the fluid is layered by the wall and the profile need not be a sphere (the
+contact-line region).  The angle is that of the sphere through the cap above,
+continued to the wall plane, i.e. the apparent (macroscopic) contact angle.
 """
 
 from __future__ import annotations
@@ -55,7 +56,7 @@ class CapFit:
     height: float          #: apex height above the wall, z_c + R - z_w
     base_radius: float     #: contact radius a at the wall plane
     n_slabs: int           #: slabs used in the fit
-    rms_rel: float         #: rms residual of A(z) relative to the largest slab area
+    rms_rel: float         #: rms residual of the slab radii relative to R
 
 
 def slab_radii(x: np.ndarray, wall_z: float, dz: float, axis: int = 2,
@@ -130,24 +131,3 @@ def fit_cap_angle(x: np.ndarray, wall_z: float, dx: float, exclude: float = 0.0,
     return CapFit(math.degrees(math.acos(cos_t)), R, float(wall_z + zc), float(zc + R),
                   math.sqrt(max(R * R - zc * zc, 0.0)), int(use.sum()),
                   float(np.sqrt(np.mean(resid**2)) / R))
-
-
-def cap_angle_height_base(x: np.ndarray, wall_z: float, dx: float, volume: float,
-                          axis: int = 2, top_fraction: float = 0.0) -> float:
-    r"""Contact angle [deg] from the cap height and the drop volume.
-
-    H is the mean position of the highest particles plus dx/2 (the surface lies
-    half a spacing beyond the last particle layer); the number averaged is about
-    the count of the top lattice layer (the ``top_fraction`` of all particles,
-    default: N^(1/3)).  The base radius a follows from V = πH(3a² + H²)/6 and
-    θ = 2 arctan(H/a).  Sensitive to the wall position and to particles lifted off
-    the apex; a cross-check only.
-    """
-    z = np.sort(np.asarray(x, dtype=float)[:, axis] - wall_z)[::-1]
-    k = max(1, int(round(top_fraction * len(z))) if top_fraction > 0 else
-            int(round(len(z) ** (1.0 / 3.0))))
-    H = float(z[:k].mean()) + 0.5 * dx
-    a2 = (6.0 * volume / (math.pi * H) - H * H) / 3.0
-    if a2 <= 0:
-        return 180.0
-    return math.degrees(2.0 * math.atan(H / math.sqrt(a2)))
