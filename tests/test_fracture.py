@@ -28,7 +28,7 @@ def test_paper_critical_flux():
     assert tilted["Q_crit"] == pytest.approx(0.5 * hy["Q_crit"], rel=1e-12)
 
 
-def _tiny(Q=4e-6, rough=False, t_end=4e-3):
+def _tiny(Q=4e-6, rough=False, t_end=4e-3, mode="push"):
     d = {
         "run": {"name": "tiny", "t_end": t_end},
         "output": {"vtu_every": 0.0},
@@ -36,7 +36,7 @@ def _tiny(Q=4e-6, rough=False, t_end=4e-3):
         "fracture": {"width": 4.8e-3, "length": 6e-3, "aperture": 2e-3,
                      "roughness": "self_affine" if rough else "smooth",
                      "rough_D": 4e-3 if rough else 0.0},
-        "injection": {"Q": Q},
+        "injection": {"Q": Q, "mode": mode},
         "eos": {"c": 2.5},
         "force": {"model": "shigorina2019", "s_ff": 1.2e-5, "s_sf": 8.6e-6},
         "wall": {"model": "proximity_ratio"},
@@ -63,15 +63,21 @@ def test_injected_mass_is_rho0_Q_t(rough):
     assert sim.particles.n_solid == n_solid  # walls untouched
 
 
-def test_piston_zone_moves_at_the_inlet_speed_and_releases():
-    sc = _tiny(Q=4e-6, t_end=3e-3)
+@pytest.mark.parametrize("mode", ["piston", "push"])
+def test_inlet_zone_moves_at_least_at_the_inlet_speed_and_releases(mode):
+    """'piston': the zone moves rigidly at q; 'push': nothing in it moves slower than q."""
+    sc = _tiny(Q=4e-6, t_end=3e-3, mode=mode)
     sim = sc.make_simulation(threads=1)
     inlet = next(s for s in sim.sources if type(s).__name__ == "ConstantFluxInlet")
     sim.run(t_end=sc.t_end)
     ps = sim.particles
     pis = inlet.in_piston(sim)
     assert pis.any()
-    np.testing.assert_allclose(ps.v[pis], np.broadcast_to(inlet.velocity, ps.v[pis].shape))
+    q = inlet.q_cells
+    if mode == "piston":
+        np.testing.assert_allclose(ps.v[pis], np.broadcast_to(inlet.velocity, ps.v[pis].shape))
+    else:
+        assert np.all(-ps.v[pis, 2] >= q * (1 - 1e-12))
     assert inlet.velocity[2] == pytest.approx(-4e-6 / (len(inlet.cells) * (4e-4) ** 2))
     released = (ps.phase == FLUID) & ~pis
     assert released.any()  # fluid has entered the fracture and is free
