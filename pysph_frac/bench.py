@@ -61,6 +61,38 @@ def run_case(n: int, threads: int, steps: int, pf: bool = True) -> dict:
     }
 
 
+def shear_wave_decay(nz: int, threads: int = 1, nu: float = 1e-4, c: float = 0.2,
+                     U: float = 1e-3, dx: float = 2e-4, kernel_cls: type = WendlandC2) -> dict:
+    """Viscous decay of v_x = U sin(k z) in a periodic box, L = nz dx, over 1/(nu k^2).
+
+    Returns the measured and analytic decay rates [1/s], particle and step counts
+    and the wall time [s] (used by tests/test_viscous_decay.py and
+    benchmarks/accuracy_cost.py).
+    """
+    nx = 8
+    L = nz * dx
+    gx, gz = (np.arange(nx) + 0.5) * dx, (np.arange(nz) + 0.5) * dx
+    x = np.stack(np.meshgrid(gx, gx, gz, indexing="ij"), -1).reshape(-1, 3)
+    ps = ParticleSet.from_arrays(x, 1000.0 * dx**3)
+    k = 2 * np.pi / L
+    ps.v[:, 0] = U * np.sin(k * x[:, 2])
+    sim = Simulation(ps, Domain([0, 0, 0], [nx * dx, nx * dx, L], [True] * 3),
+                     kernel_cls(h=support_from_n(dx)), Tait(c=c), mu=1000.0 * nu,
+                     n_threads=threads)
+    sim.attach()
+    analytic = nu * k * k
+    ts, amps = [], []
+    t0 = time.perf_counter()
+    while sim.time < 1.0 / analytic:
+        sim.run(n_steps=5)
+        ts.append(sim.time)
+        amps.append(2 * np.mean(sim.particles.v[:, 0] * np.sin(k * sim.particles.x[:, 2])))
+    rate = -np.polyfit(ts, np.log(amps), 1)[0]
+    return {"n": nz, "particles": len(x), "steps": sim.step, "rate": float(rate),
+            "analytic": float(analytic), "wall_s": time.perf_counter() - t0,
+            "particle_steps": len(x) * sim.step}
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="pysph-frac bench", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)

@@ -392,8 +392,9 @@ def measure_contact_angle(s_ff: float, s_sf: float, res: Resolution, volume_dx3:
 
 
 # -- the calibration ----------------------------------------------------------------------------
-#: exponent of σ ∝ s_ff^k used for the first secant step (measured: k ≈ 1.6 at c = 2.5 m/s)
-SIGMA_EXPONENT_GUESS = 1.6
+#: exponent of σ ∝ s_ff^k used for the first secant step (measured on stress-free films at
+#: c = 2.5 m/s: k = 0.69 between 6e-6 and 9.5e-6 N, 0.81 between 9.5e-6 and 1.5e-5 N)
+SIGMA_EXPONENT_GUESS = 0.8
 
 
 @dataclass
@@ -458,8 +459,8 @@ def calibrate(sigma: float = 0.0728, theta: float = 65.0, res: Resolution | None
               progress: Callable[[str], None] | None = None) -> CalibrationResult:
     """Find s_ff [N] giving σ [N/m] and s_sf [N] giving θ [deg] at resolution `res`.
 
-    1. s_ff: from ``s_ff_start`` (default: the mean field scaled by the measured
-       exponent, see below) measure σ on films (:func:`measure_slab_sigma`) and
+    1. s_ff: from ``s_ff_start`` (default: the mean field, which at c = 2.5 m/s is
+       within 10 % of the answer) measure σ on films (:func:`measure_slab_sigma`) and
        update s_ff by the secant rule on log σ(log s_ff) until
        |σ/σ_target − 1| < max(``sigma_rtol``, 2 σ_err/σ) (the tolerance cannot
        be tighter than the measurement), at most ``max_iter`` films.  The s_ff
@@ -479,9 +480,7 @@ def calibrate(sigma: float = 0.0728, theta: float = 65.0, res: Resolution | None
     s_mf = mean_field_s_ff(sigma, res)
     out = CalibrationResult(sigma, theta, res.dx, res.h, res.c, res.n_neighbours, s_mf, 0.0,
                             s_mf, s_sf_for_contact_angle(s_mf, theta), math.nan, math.nan)
-    # the mean field overestimates σ at c = 2.5 (measured σ(1.5e-5 N) ≈ 4 × the mean-field
-    # 0.0728 at c = 5); the first guess uses σ ∝ s^1.6 through the point (6e-6 N, 0.035 N/m)
-    s = s_ff_start if s_ff_start is not None else 6e-6 * (sigma / 0.035) ** (1 / 1.6)
+    s = s_ff_start if s_ff_start is not None else s_mf
     pts: list[tuple[float, float]] = []
     for it in range(max_iter):
         m = measure_slab_sigma(s, res, **film_kw)
