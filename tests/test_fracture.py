@@ -38,7 +38,7 @@ def _tiny(Q=4e-6, rough=False, t_end=4e-3, mode="push"):
                      "rough_D": 4e-3 if rough else 0.0},
         "injection": {"Q": Q, "mode": mode},
         "eos": {"c": 2.5},
-        "force": {"model": "shigorina2019", "s_ff": 1.2e-5, "s_sf": 8.6e-6},
+        "force": {"model": "shigorina2019", "s_ff": 2.0e-5, "s_sf": 1.49e-5},
         "wall": {"model": "proximity_ratio"},
     }
     return scene_from_dict(d)
