@@ -24,16 +24,17 @@ What the measurements found, and how the protocols below deal with it:
   along its normal (the periodic cross-section is fixed), so its interior keeps
   an anisotropic stress p_T - p_N ≈ +10 Pa that enters the KB integral times the
   film thickness (σ then depends on the thickness and on the start: 0.015-0.12
-  N/m for one s_ff).  :func:`measure_slab_sigma` therefore builds the film on a
-  lattice pre-compressed isotropically to the measured bulk density, so the
-  interior is stress-free (checked: p_T - p_N is returned), and σ no longer
-  depends on the thickness.
+  N/m for one s_ff).  :func:`measure_slab_sigma` therefore builds the film on
+  the simple cubic lattice of zero mechanical pressure, so the interior is
+  stress-free (checked: p_T - p_N is returned), and σ no longer depends on the
+  thickness.
 - **Laplace (free drops).**  σ_R = p_mech R/2 with the mechanical (virial)
   pressure of the core and zero outside pressure; rotated lattice balls give
   independent configurations.
-- **Contact angle.**  Contact lines on the particle wall are very sluggish
-  (strong hysteresis): a settled angle depends on the start.  See
-  :func:`measure_contact_angle` for the protocol.
+- **Contact angle.**  Contact lines on the particle wall show a wide
+  hysteresis (a drop started below its angle stays pinned), so the calibrated
+  angle is the advancing static angle of a drop that spreads from 100°; see
+  :func:`measure_contact_angle`.
 """
 
 from __future__ import annotations
@@ -168,43 +169,60 @@ def _film_sim(s_ff: float, res: Resolution, thickness: int, width: int, spacing:
     return _sim(ps, dom, res, s_ff), L * L
 
 
-def film_bulk_density(s_ff: float, res: Resolution, thickness: int = 16, width: int = 10,
-                      t_run: float = 0.015) -> float:
-    """Interior density [kg/m^3] of a film on the Δx lattice after a short run.
+def lattice_pressure(s_ff: float, res: Resolution, spacing: float, n: int = 10) -> float:
+    """Mechanical pressure [Pa] of the perfect simple cubic lattice of ``spacing`` [m]
+    (particle mass ρ0 Δx³) in a fully periodic box: tr(virial)/3V, a static sum."""
+    L = n * spacing
+    ps = ParticleSet.from_arrays(box_lattice([0, 0, 0], [L, L, L], spacing), res.mass)
+    sim = _sim(ps, Domain([0, 0, 0], [L, L, L], [True, True, True]), res, s_ff)
+    sim.attach()
+    return float(np.trace(pair_virial(sim).sum(axis=0)) / (3.0 * L**3))
 
-    The film contracts along its normal until its interior is at the density
-    where the EOS pressure balances the cohesion of the pairwise force; an
-    acoustic time is enough (the density is within 0.1 % of its settled value
-    after 15 ms at c = 2.5 m/s).
+
+def zero_pressure_spacing(s_ff: float, res: Resolution, rtol: float = 1e-5) -> float:
+    """Spacing [m] of the simple cubic lattice whose mechanical pressure is zero.
+
+    The cohesion of the pairwise force compresses the fluid until the EOS
+    pressure balances it (5.5 % at s_ff = 6e-6 N, 12.5 % at 1.5e-5 N for
+    c = 2.5 m/s); a settled film interior is this lattice.  Bisection on
+    :func:`lattice_pressure` (static sums, well under a second each).
     """
-    sim, area = _film_sim(s_ff, res, thickness, width, res.dx, 0.0, 0)
-    sim.run(t_end=t_run * 2.0 / 3.0)
-    vals = _sample(sim, sim.time, t_run / 3.0, 20, lambda s: _film_state(s, area, 1.5 * res.h))
-    return float(np.mean([v["rho_core"] for v in vals]))
+    lo, hi = 0.8 * res.dx, 1.05 * res.dx
+    if lattice_pressure(s_ff, res, hi) > 0:        # no cohesion to speak of
+        return hi
+    while hi - lo > rtol * res.dx:
+        mid = 0.5 * (lo + hi)
+        if lattice_pressure(s_ff, res, mid) > 0:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
 
 
 def measure_slab_sigma(s_ff: float, res: Resolution, thickness: int = 16, width: int = 10,
                        seeds: Sequence[int] = (1, 2, 3), t_settle: float = 0.06,
                        t_avg: float = 0.02, perturb: float = 0.1,
-                       rho_bulk: float | None = None) -> dict[str, Any]:
+                       spacing: float | None = None) -> dict[str, Any]:
     """σ [N/m] of a periodic planar film (Kirkwood-Buff), mean ± standard error over seeds.
 
     .. math:: \\sigma = \\frac{1}{2A}\\sum_i \\Big[W_{i,zz} - \\tfrac12(W_{i,xx}+W_{i,yy})\\Big]
 
-    The film (``thickness`` × ``width``² particles) is built on a simple cubic
-    lattice of spacing a = Δx (ρ0/ρ_bulk)^{1/3}, i.e. already at the bulk density
-    ρ_bulk it settles to (measured by :func:`film_bulk_density` unless given),
-    so that its interior ends stress-free and isotropic; each seed jitters the
-    lattice by ±``perturb`` a.  After ``t_settle`` the KB σ is averaged over
-    ``t_avg``.  Returned: ``sigma``, ``sigma_err`` (standard error over seeds),
+    The film (``thickness`` × ``width``² particles) is built on the simple cubic
+    lattice of zero mechanical pressure (:func:`zero_pressure_spacing`, unless
+    ``spacing`` [m] is given), so that its interior ends stress-free and
+    isotropic; each seed jitters the lattice by ±``perturb`` spacings.  (On the
+    Δx lattice the film can only contract along its normal and keeps an
+    interior p_T − p_N of ±10-25 Pa, which moves the KB σ by up to a factor 3.)
+    After ``t_settle`` the KB σ is averaged over ``t_avg``.  Returned: ``sigma``,
+    ``sigma_err`` (standard error over seeds),
     per-seed values, ``p_aniso`` = p_T − p_N of the interior [Pa] (≈ 0 when the
-    interior is stress-free; the bias it would cause is ½ p_aniso × thickness,
-    returned as ``aniso_bias``), ``rho_bulk``, and the wall time.
+    interior is stress-free; ½ p_aniso × thickness, returned as ``aniso_bias``,
+    is the size of the error it could cause), ``rho_bulk`` = ρ0 Δx³/a³, the
+    spacing a and the wall time.
     """
     t0 = time.perf_counter()
-    if rho_bulk is None:
-        rho_bulk = film_bulk_density(s_ff, res, thickness, width)
-    a = res.dx * (res.rho0 / rho_bulk) ** (1.0 / 3.0)
+    a = zero_pressure_spacing(s_ff, res) if spacing is None else spacing
+    rho_bulk = res.mass / a**3
     per_seed = []
     for seed in seeds:
         sim, area = _film_sim(s_ff, res, thickness, width, a, perturb, seed)
@@ -255,7 +273,7 @@ def droplet_sim(radius_dx: float, s_ff: float, res: Resolution, seed: int = 0) -
 
 
 def measure_droplet(radius_dx: float, s_ff: float, res: Resolution,
-                    seeds: Sequence[int] = (0, 1, 2), t_settle: float = 0.04,
+                    seeds: Sequence[int] = (1, 2, 3), t_settle: float = 0.04,
                     t_avg: float = 0.01) -> dict[str, Any]:
     """Laplace σ of a free drop (g = 0) of initial radius ``radius_dx`` Δx.
 
@@ -341,50 +359,89 @@ def sessile_sim(s_ff: float, s_sf: float, res: Resolution, volume_dx3: float,
     return _sim(ps, dom, res, s_ff, s_sf, mu=mu, wall=ProximityRatioWall()), Lx
 
 
-def cap_angle(sim: Simulation, L: float, exclude: float | None = None) -> float:
-    """Contact angle [deg] of the sessile drop of a :func:`sessile_sim` (wall plane z = 0)."""
+def cap_angle_fits(sim: Simulation, L: float,
+                   excludes_dx: Sequence[float] = (1.0, 2.0, 3.0)) -> list[float]:
+    """Contact angles [deg] of the sessile drop of a :func:`sessile_sim` (wall plane z = 0)
+    from :func:`pysph_frac.analysis.contact.fit_cap_angle` with the slabs closer than
+    each of ``excludes_dx`` (in Δx) to the wall left out; only fits that keep at
+    least 3 slabs (all slabs if none does)."""
     f = sim.particles.phase == FLUID
     x = _unwrap_lateral(sim.particles.x[f], L)
-    ex = sim.dx if exclude is None else exclude
-    return fit_cap_angle(x, 0.0, sim.dx, exclude=ex).theta_deg
+    vals = []
+    for e in excludes_dx:
+        try:
+            vals.append(fit_cap_angle(x, 0.0, sim.dx, exclude=e * sim.dx).theta_deg)
+        except ValueError:
+            pass
+    if not vals:
+        vals.append(fit_cap_angle(x, 0.0, sim.dx).theta_deg)
+    return vals
+
+
+def cap_angle(sim: Simulation, L: float) -> float:
+    """Contact angle [deg] of the sessile drop of a :func:`sessile_sim`: the mean of
+    :func:`cap_angle_fits` with the slabs closer than 1, 2 and 3 Δx to the wall left out.
+
+    The first fluid layer spreads beyond the cap (a one-layer foot at the contact
+    line) and the next layers are still ordered by the wall, so a single choice of
+    the cut moves θ by about ±2° on settled drops; the mean over three cuts is
+    steadier, and their scatter is returned by :func:`measure_contact_angle` as a
+    systematic error.
+    """
+    return float(np.mean(cap_angle_fits(sim, L)))
 
 
 def measure_contact_angle(s_ff: float, s_sf: float, res: Resolution, volume_dx3: float = 2000.0,
-                          theta_init: float | Sequence[float] = (100.0, 40.0),
-                          t_settle: float = 0.12, t_avg: float = 0.02, mu: float = 0.05,
-                          exclude_dx: float = 1.0) -> dict[str, Any]:
-    """Static contact angle [deg] of a sessile drop (g = 0) on a flat particle wall.
+                          theta_init: float | Sequence[float] = 100.0,
+                          t_settle: float = 0.15, t_avg: float = 0.03, mu: float = 0.05
+                          ) -> dict[str, Any]:
+    """Static (advancing) contact angle [deg] of a sessile drop (g = 0) on a flat particle wall.
 
-    Contact lines on the particle wall are sluggish and show hysteresis, so the
-    drop is started from each angle in ``theta_init`` (default one above and one
-    below the expected angle: the one advances, the other recedes) and relaxed
-    with viscosity ``mu`` [Pa s] (lower than the film/drop settling viscosity:
-    the contact line moves at a speed ~ σ/μ).  After ``t_settle`` the angle
-    (:func:`pysph_frac.analysis.contact.fit_cap_angle`, slabs from
-    ``exclude_dx`` Δx above the wall) is averaged over ``t_avg``.  The static
-    angle is the mean over starts; ``theta_spread`` (half the difference of the
-    two starts) measures the remaining hysteresis and ``theta_err`` combines it
-    with the time scatter.
+    Contact lines on the particle wall show a wide hysteresis: a drop started
+    *below* its angle hardly recedes (at s_sf/s_ff = 0.8 a 35° cap stays at 34°
+    while a 100° cap spreads to 61°, docs/calibration.md).  The calibrated angle
+    is therefore the *advancing* static angle, the one that matters for an
+    infiltration front: the drop starts as a lattice cap at ``theta_init``
+    (default 100°, above the angles calibrated) and spreads with viscosity
+    ``mu`` [Pa s] (lower than the film/drop settling viscosity, since the contact
+    line moves at a speed ∝ σ/μ) until ``t_settle``; θ (:func:`cap_angle`) is then
+    averaged over ``t_avg``.  Several starts may be given (e.g. (100, 35) to
+    bracket the hysteresis); ``theta`` is then their mean and ``theta_spread``
+    half their difference.  ``theta_err`` combines the time scatter, the spread,
+    the creep still present (``creep_deg_per_s`` × t_avg) and the scatter of the
+    fits with different wall cuts (``fit_sys``, :func:`cap_angle`).
     """
     t0 = time.perf_counter()
     inits = [theta_init] if isinstance(theta_init, (int, float)) else list(theta_init)
     runs = []
     for th0 in inits:
         sim, L = sessile_sim(s_ff, s_sf, res, volume_dx3, th0, mu=mu)
-        vals = _sample(sim, t_settle, t_avg, 50,
-                       lambda s, L=L: cap_angle(s, L, exclude_dx * res.dx))
-        blocks = [b.mean() for b in np.array_split(np.asarray(vals), min(4, len(vals)))]
-        runs.append({"theta_init": float(th0), "theta": float(np.mean(vals)),
+        times: list[float] = []
+
+        def measure(s: Simulation, L: float = L, times: list[float] = times) -> float:
+            times.append(s.time)
+            return cap_angle(s, L)
+
+        vals = np.asarray(_sample(sim, t_settle, t_avg, 50, measure))
+        fits = cap_angle_fits(sim, L)
+        fit_sys = float(np.std(fits, ddof=1)) if len(fits) > 1 else 0.0
+        blocks = [b.mean() for b in np.array_split(vals, min(4, len(vals)))]
+        creep = float(np.polyfit(times, vals, 1)[0]) if len(vals) > 2 else 0.0
+        runs.append({"theta_init": float(th0), "theta": float(vals.mean()),
                      "theta_time_err": float(np.std(blocks, ddof=1) / math.sqrt(len(blocks)))
                      if len(blocks) > 1 else 0.0,
+                     "creep_deg_per_s": creep, "fit_sys": fit_sys,
+                     "fits_exclude_1_2_3_dx": [float(v) for v in fits],
                      "n_fluid": int(sim.particles.n_fluid),
                      "bounced": int(sim.wall.n_bounced),
                      "kinetic_energy": sim.kinetic_energy()})
-        log.info("contact angle s_sf/s_ff=%.3f, start %.0f deg -> %.1f deg", s_sf / s_ff, th0,
-                 runs[-1]["theta"])
+        log.info("contact angle s_sf/s_ff=%.3f, start %.0f deg -> %.1f deg (creep %.1f deg/s)",
+                 s_sf / s_ff, th0, runs[-1]["theta"], creep)
     th = [r["theta"] for r in runs]
     spread = 0.5 * (max(th) - min(th))
-    terr = math.sqrt(spread**2 + float(np.mean([r["theta_time_err"] ** 2 for r in runs])))
+    terr = math.sqrt(spread**2 + float(np.mean([r["theta_time_err"] ** 2
+                                                  + (r["creep_deg_per_s"] * t_avg) ** 2
+                                                  + r["fit_sys"] ** 2 for r in runs])))
     return {"s_ff": s_ff, "s_sf": s_sf, "ratio": s_sf / s_ff, "volume_dx3": volume_dx3,
             "theta": float(np.mean(th)), "theta_err": terr, "theta_spread": spread,
             "runs": runs, "t_settle": t_settle, "t_avg": t_avg, "mu": mu,
@@ -452,7 +509,7 @@ def secant_log_step(points: Sequence[tuple[float, float]], target: float,
 
 
 def calibrate(sigma: float = 0.0728, theta: float = 65.0, res: Resolution | None = None,
-              ratios: Sequence[float] = (0.8, 0.9, 1.0), laplace_radii: Sequence[float] = (),
+              ratios: Sequence[float] = (0.7, 0.8, 0.9), laplace_radii: Sequence[float] = (),
               verify: bool = True, sigma_rtol: float = 0.05, max_iter: int = 5,
               s_ff_start: float | None = None, film_kw: dict[str, Any] | None = None,
               contact_kw: dict[str, Any] | None = None, drop_kw: dict[str, Any] | None = None,
@@ -561,7 +618,7 @@ def interpolate_ratio(points: Sequence[tuple[float, float]], theta: float) -> fl
 #: measured sigma [N/m] and theta [deg] with their standard errors.
 WATER_GLASS: dict[str, Any] = {
     "dx": 2e-4, "n_neighbours": 40.0, "c": 2.5,
-    "s_ff": 9.5e-6, "s_sf": 8.5e-6,
-    "sigma": math.nan, "sigma_err": math.nan, "theta": math.nan, "theta_err": math.nan,
-    "ratios": (0.8, 0.9, 1.0),
+    "s_ff": 1.50e-5, "s_sf": 1.116e-5,
+    "sigma": 0.0701, "sigma_err": 0.0016, "theta": 66.2, "theta_err": 2.5,
+    "ratios": (0.7, 0.8, 0.9),
 }

@@ -100,7 +100,7 @@ def _parser() -> argparse.ArgumentParser:
     k.add_argument("--n-neighbours", type=float, default=40.0, dest="n_neighbours",
                    metavar="N", help="h = N^(1/3) dx (default 40)")
     k.add_argument("--ratios", type=str, default=None, metavar="Q1,Q2,...",
-                   help="s_sf/s_ff of the sessile-drop sweep (default 0.8,0.9,1.0)")
+                   help="s_sf/s_ff of the sessile-drop sweep (default 0.7,0.8,0.9)")
     k.add_argument("--laplace", type=str, default="", metavar="R1,R2,...",
                    help="also check Laplace's law on free drops of these radii in dx")
     k.add_argument("--no-verify", action="store_true", dest="no_verify",
@@ -423,7 +423,7 @@ def _calibrate(args: argparse.Namespace) -> int:
                 f"--{name}: expected comma-separated numbers, got {text!r}") from None
 
     try:
-        ratios = floats(args.ratios, "ratios") if args.ratios else [0.8, 0.9, 1.0]
+        ratios = floats(args.ratios, "ratios") if args.ratios else [0.7, 0.8, 0.9]
         radii = floats(args.laplace, "laplace")
         for name, v in (("sigma", args.sigma), ("dx", args.dx), ("c", args.c),
                         ("n-neighbours", args.n_neighbours)):
@@ -446,7 +446,7 @@ def _calibrate(args: argparse.Namespace) -> int:
     kw: dict[str, Any] = {}
     if args.quick:
         kw = {"film_kw": {"seeds": (1,), "t_settle": 0.04, "t_avg": 0.01},
-              "contact_kw": {"t_settle": 0.08, "t_avg": 0.01},
+              "contact_kw": {"t_settle": 0.1, "t_avg": 0.01},
               "drop_kw": {"seeds": (1,), "t_settle": 0.03, "t_avg": 0.01},
               "max_iter": 3, "sigma_rtol": 0.1}
     with _logging(args.log_level):

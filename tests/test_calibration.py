@@ -140,7 +140,7 @@ def test_sessile_angles_size_independent_and_monotonic():
         large = cal.measure_contact_angle(S_FF, q * S_FF, res, volume_dx3=4000.0)
         assert abs(small["theta"] - large["theta"]) < 5.0, (q, small, large)
         thetas.append(0.5 * (small["theta"] + large["theta"]))
-    assert all(a > b for a, b in zip(thetas, thetas[1:])), thetas
+    assert all(a > b for a, b in zip(thetas, thetas[1:], strict=False)), thetas
 
 
 @pytest.mark.slow

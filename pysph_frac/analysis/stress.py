@@ -14,6 +14,14 @@ so :math:`P_i = \mathrm{tr}\,\mathsf W_i / (3 V_i)` with :math:`V_i = m_i/\rho_i
 *mechanical* pressure, the one Laplace's law constrains: inside a resting drop in
 vacuum it equals 2σ/R exactly, with no fitted offset.  For a planar film the
 Kirkwood-Buff route gives σ from the stress anisotropy.
+
+Caveats measured in docs/calibration.md: the settled particle fluid is
+solid-like (layered packing with residual stresses of ~10 Pa), so a core
+average depends on where the core is cut in a small drop, and a film built on
+the Δx lattice keeps an interior p_T ≠ p_N that enters the KB integral; the
+per-particle assignment W_i also carries a ~-3 Pa artefact in layered regions
+(compared with the exact method of planes).  :func:`ball_pressure` is the exact
+Irving-Kirkwood volume average over a ball.
 """
 
 from __future__ import annotations
