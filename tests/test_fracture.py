@@ -129,7 +129,7 @@ def _reduced_case(tmp_path, Q, c, t_end):
 @pytest.mark.xfail(strict=False, reason=(
     "open (docs/fracture_study.md): with the default pushing inlet the fluid is still in "
     "inertial free fall over the 2.4 cm reduced fracture (tau_1 = b^2/(pi^2 nu) = 0.31 s "
-    ">> run), measured v = 5.3 m/s at q = 4 m/s"))
+    ">> run), measured v = 6.1 m/s at q = 4 m/s"))
 def test_stable_front_above_critical_flux(tmp_path):
     """q = 4 m/s > K_s = 2.52 m/s: a flat front moving at v = q within 15 %."""
     st, q = _reduced_case(tmp_path, 2.88e-4, 10.0, 0.013)

@@ -6,21 +6,22 @@ and gives one consistent σ.  The droplet stays round and does not drift."
 The drop starts at rest in vacuum, so Laplace's law for the *mechanical* (virial)
 pressure of the core is p_mech = 2σ/R with no fitted offset: σ_R = p_mech R/2 per
 radius.  The water-on-glass s_ff calibrated on planar films is used, so σ_R must also
-match the film σ = 0.0701 ± 0.0016 N/m.
+match the film σ (0.0718 ± 0.0010 N/m over 7 films).
 
 Tolerances come from the measurements in docs/calibration.md §3 (s_ff = 1.5e-5 N):
 
 * the settled particle fluid is solid-like, so σ_R of one configuration (seed)
-  scatters by 5 % (R = 8-10 dx) to 11 % (R = 6 dx) standard deviation between seeds,
-  and averaging over time does not reduce it;
-* σ_R rises with the radius, 0.062 ± 0.004, 0.072 ± 0.002, 0.077 ± 0.002 N/m at
-  R = 5.8, 7.7, 9.6 dx (3 seeds each): a systematic ±12 % about the film value at
-  R = 1.7-2.8 h, where the drop is only a few interface widths across.
+  scatters by about 5 % (standard deviation between seeds at R = 7-10 dx), and
+  averaging over time does not reduce it;
+* σ_R = 0.0711 ± 0.0022, 0.0723 ± 0.0021, 0.0765 ± 0.0020 N/m at R = 6.7, 7.7,
+  9.6 dx against the film σ = 0.0718 ± 0.0010 N/m: a ±5 % spread.  Smaller drops fall
+  off (R = 5.8 dx: 0.062 ± 0.004, −14 %; R = 4.8 dx: 0.040 ± 0.013): below R ≈ 2 h a
+  drop is mostly interface and its core (r < R − h) holds too few particles, so
+  Laplace's law with one σ is tested for R ≥ 2 h = 7 dx.
 
-The slow test (three radii, three seeds) therefore asks each σ_R to lie within 15 % of
-the film σ and of the mean over radii (the ±12 % trend plus about one standard error).
-The default test uses one seed per radius, so it allows 20 % (the single-seed scatter
-at R = 6 dx, 11 %, on top of the trend) — a smoke test of the same physics in 40 s.
+The slow test (three radii, three seeds: standard error about 3 % per radius) asks each
+σ_R to lie within 10 % of the film σ and of the mean over radii; the default test (two
+radii, one seed each, 5 % scatter per value) within 15 %.
 Roundness: asphericity (largest/smallest principal radius of gyration) below 1.05.
 The typical configuration settles at 1.02-1.03, but one rotated-lattice configuration
 (seed 1) freezes at 1.07-1.11 and rounds up only by creep (docs/calibration.md §3.4):
@@ -68,19 +69,19 @@ def _check(results, tol, max_asph):
 def test_laplace_two_radii():
     res = cal.Resolution(threads=2)
     results = [cal.measure_droplet(r, S_FF, res, seeds=(2,), t_settle=0.03, t_avg=0.005)
-               for r in (6.0, 8.0)]
-    _check(results, tol=0.20, max_asph=1.05)
+               for r in (7.0, 9.0)]
+    _check(results, tol=0.15, max_asph=1.05)
 
 
 @pytest.fixture(scope="module")
 def three_radii():
     res = cal.Resolution(threads=2)
-    return [cal.measure_droplet(r, S_FF, res, seeds=(1, 2, 3)) for r in (6.0, 8.0, 10.0)]
+    return [cal.measure_droplet(r, S_FF, res, seeds=(1, 2, 3)) for r in (7.0, 8.5, 10.0)]
 
 
 @pytest.mark.slow
 def test_laplace_three_radii(three_radii):
-    _check(three_radii, tol=0.15, max_asph=1.05)
+    _check(three_radii, tol=0.10, max_asph=1.05)
 
 
 @pytest.mark.slow
