@@ -20,8 +20,10 @@ Tolerances come from the measurements in docs/calibration.md §3 (s_ff = 1.5e-5 
   Laplace's law with one σ is tested for R ≥ 2 h = 7 dx.
 
 The slow test (three radii, three seeds: standard error about 3 % per radius) asks each
-σ_R to lie within 10 % of the film σ and of the mean over radii; the default test (two
-radii, one seed each, 5 % scatter per value) within 15 %.
+σ_R to lie within 10 % of the film σ and of the mean over radii (the +7 % of the largest
+drop plus one standard error).  The default test uses one seed per radius, whose value
+scatters by 5 % (sd) on top of that trend, so it allows 20 % (+7 % + 2.5 sd); it measured
+σ_R = 0.0729 and 0.0819 N/m at R = 6.7 and 8.6 dx (+2 %, +14 %) in 46 s.
 Roundness: asphericity (largest/smallest principal radius of gyration) below 1.05.
 The typical configuration settles at 1.02-1.03, but one rotated-lattice configuration
 (seed 1) freezes at 1.07-1.11 and rounds up only by creep (docs/calibration.md §3.4):
@@ -68,9 +70,9 @@ def _check(results, tol, max_asph):
 
 def test_laplace_two_radii():
     res = cal.Resolution(threads=2)
-    results = [cal.measure_droplet(r, S_FF, res, seeds=(2,), t_settle=0.03, t_avg=0.005)
+    results = [cal.measure_droplet(r, S_FF, res, seeds=(2,), t_settle=0.04, t_avg=0.005)
                for r in (7.0, 9.0)]
-    _check(results, tol=0.15, max_asph=1.05)
+    _check(results, tol=0.20, max_asph=1.05)
 
 
 @pytest.fixture(scope="module")
