@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .analysis.front import critical_flux, saturated_conductivity
 from .domain import Domain
 from .geometry.rough import HeightField, diamond_square, spectral_surface
 from .geometry.walls import n_wall_layers, rough_fracture_walls
@@ -143,6 +144,6 @@ def make_inlet_outlet(spec: FractureSpec, field: HeightField, Q: float, dx: floa
 
 def hydraulics(spec: FractureSpec, rho: float, mu: float) -> dict[str, float]:
     """K_s = ρ g b²/(12 μ) [m/s] (Eq 23) and Q_crit = K_s cos φ b d [m^3/s] (Eq 22)."""
-    ks = rho * spec.g * spec.aperture**2 / (12.0 * mu)
-    return {"K_s": ks, "Q_crit": ks * math.cos(math.radians(spec.inclination))
-            * spec.aperture * spec.width}
+    return {"K_s": saturated_conductivity(spec.aperture, rho, spec.g, mu),
+            "Q_crit": critical_flux(spec.aperture, spec.width, rho, spec.g, mu,
+                                    math.radians(spec.inclination))}

@@ -15,13 +15,10 @@ import time as _time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from . import __version__, _core
 from .io.atomic import write_json_atomic
 from .io.checkpoint import checkpoint_name, save_checkpoint
 from .io.vtu import PVDCollection, write_vtu
-from .particles import FLUID, SOLID
 
 log = logging.getLogger(__name__)
 
@@ -55,8 +52,12 @@ class Reporter:
     def _fire(self, sim: Any) -> None:
         self.report(sim)
         self.index += 1
+        self._schedule_after(sim.time)
+
+    def _schedule_after(self, t: float) -> None:
+        """Next report at the first multiple of every_time strictly after t."""
         if self.every_time is not None:
-            self.next_time = (math.floor(sim.time / self.every_time * (1 + 1e-9)) + 1) \
+            self.next_time = (math.floor(t / self.every_time * (1 + 1e-9)) + 1) \
                 * self.every_time
 
     def report(self, sim: Any) -> None:  # pragma: no cover - abstract
@@ -127,17 +128,13 @@ class CheckpointReporter(Reporter):
         self.out_dir.mkdir(parents=True, exist_ok=True)
         if self.index == 0:  # no checkpoint of the initial state: first one at every_time
             self.index = 1
-            if self.every_time is not None:
-                self.next_time = (math.floor(sim.time / self.every_time * (1 + 1e-9)) + 1) \
-                    * self.every_time
+            self._schedule_after(sim.time)
 
     def report(self, sim: Any) -> None:
         self.write(sim)
 
     def write(self, sim: Any) -> Path:
-        if self.every_time is not None:  # schedule as it will be after this report
-            self.next_time = (math.floor(sim.time / self.every_time * (1 + 1e-9)) + 1) \
-                * self.every_time
+        self._schedule_after(sim.time)  # the checkpoint stores the schedule after it
         st = sim.get_state()
         st["scene_toml"] = self.scene_toml
         path = self.out_dir / checkpoint_name(sim.step)
@@ -276,10 +273,5 @@ class ProgressReporter(Reporter):
             self.bar.close()
 
 
-def fluid_centroid(sim: Any) -> np.ndarray:
-    i = sim.particles.phase == FLUID
-    return np.average(sim.particles.x[i], axis=0, weights=sim.particles.m[i])
-
-
 __all__ = ["Reporter", "VTKReporter", "CheckpointReporter", "SummaryReporter",
-           "ProgressReporter", "summary", "FLUID", "SOLID"]
+           "ProgressReporter", "summary"]

@@ -9,6 +9,9 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
+import numpy as np
+
+from . import _core
 from .params import Component, Param, ParameterError
 from .registry import register
 
@@ -130,10 +133,6 @@ class ProximityRatioWall(WallBoundary):
                 f"normal from {self.normal} colour)"]
 
     def apply(self, sim: Simulation) -> None:
-        import numpy as np
-
-        from . import _core
-
         rows = sim.nlist.near_wall_rows()
         if rows is None or len(rows.query) == 0:
             return
