@@ -105,6 +105,15 @@ class ProximityRatioWall(WallBoundary):
       (the paper's), which tilts towards the fluid bulk at contact lines.
       Default "solid".
     - ``dx``: the Δx of Eq 19 [m]; default: the Simulation's dx.
+    - ``reflect``: "full" inverts the whole velocity, v -> -v (the paper's Eq 19);
+      "normal" inverts only the component into the wall, v -> v - 2 min(v.n, 0) n,
+      and keeps the tangential motion, so that a bounce at a moving contact line does
+      not also reverse the line's advance.  Default "normal": with "full" an advancing
+      front in a dry fracture stalls (q = 0.2 K_s: stuck at 5.5-6 mm depth for 10 ms,
+      "normal": 0.51 m/s, a plain wall without bounce-back: 0.51 m/s;
+      docs/fracture_study.md), and a 4000-cell sessile drop bounces 377 times against
+      65 (docs/calibration.md).  No-slip comes from the viscous wall term, not from
+      the bounce.
     """
 
     params = (
@@ -119,6 +128,9 @@ class ProximityRatioWall(WallBoundary):
               kind="str", choices=("solid", "fluid")),
         Param("dx", "m", "particle spacing in Eq 19 (None: the Simulation's)", default=None,
               low=0.0, low_open=True, allow_none=True),
+        Param("reflect", "", "velocity after a bounce: 'full' (v -> -v, the paper's) or "
+              "'normal' (only the component into the wall is inverted)", default="normal",
+              kind="str", choices=("full", "normal")),
     )
 
     def setup(self, sim: Simulation) -> None:
@@ -157,6 +169,11 @@ class ProximityRatioWall(WallBoundary):
         norm = np.linalg.norm(g, axis=1)
         nhat = np.divide(g, norm[:, None], out=np.zeros_like(g), where=norm[:, None] > 0)
         ps.x[i] += (self.w * (1.0 - 2.0 * phi[hit]) * self._dx)[:, None] * nhat
-        ps.v[i] *= -1.0
-        ps.vest[i] *= -1.0
+        if self.reflect == "full":
+            ps.v[i] *= -1.0
+            ps.vest[i] *= -1.0
+        else:
+            for arr in (ps.v, ps.vest):
+                vn = np.minimum(np.einsum("ij,ij->i", arr[i], nhat), 0.0)
+                arr[i] -= 2.0 * vn[:, None] * nhat
         self.n_bounced += int(len(i))

@@ -98,7 +98,8 @@ def relaxed_drop():
     return x[np.argsort(ps.id)]
 
 
-def impact(drop, wall, speed, t_end, nxy=26, solid_pressure="clamp", no_slip=None):
+def impact(drop, wall, speed, t_end, nxy=26, solid_pressure="clamp", no_slip=None,
+           reflect=None):
     """Throw the relaxed drop at the plate at `speed` [m/s]; track every step.
 
     The drop starts with its lowest particle h + 0.1 DX above the interface (just out of
@@ -113,6 +114,8 @@ def impact(drop, wall, speed, t_end, nxy=26, solid_pressure="clamp", no_slip=Non
     dom = pf.Domain([0, 0, -(layers + 2) * DX], [L, L, x[:, 2].max() + 20 * DX],
                     (True, True, False))
     kw = dict(solid_pressure=solid_pressure) | ({} if no_slip is None else {"no_slip": no_slip})
+    if wall == "proximity" and reflect is not None:
+        kw["reflect"] = reflect
     w = RecordingProximityWall(**kw) if wall == "proximity" else PlainParticleWall(**kw)
     sim = pf.Simulation(ps, dom, pf.WendlandC2(h=H), pf.Tait(rho0=RHO0, c=C), mu=MU,
                         force=_force(), wall=w, dx=DX, n_threads=1)
@@ -139,6 +142,7 @@ def impact(drop, wall, speed, t_end, nxy=26, solid_pressure="clamp", no_slip=Non
         spread=float(np.max(np.hypot(xf[:, 0] - L / 2, xf[:, 1] - L / 2))),
         vz_mean=float(vf[:, 2].mean()), zcm=float(xf[:, 2].mean()),
         n_bounced=getattr(sim.wall, "n_bounced", None), no_slip=sim.wall.no_slip,
+        reflect=getattr(sim.wall, "reflect", None),
         bounce_z=np.array(getattr(sim.wall, "bounce_z", [])),
     )
     print(f"[walls] impact {wall} v={speed} m/s {solid_pressure} {sim.wall.no_slip}: max depth "
@@ -168,8 +172,36 @@ def _assert_no_penetration(rec):
 def test_proximity_wall_stops_droplet_impact(relaxed_drop):
     """Drop R = 6 DX at 1 m/s (We = 33), 2.5 ms, default wall: no particle ever inside it."""
     rec = impact(relaxed_drop, "proximity", 1.0, 2.5e-3)
-    assert rec["no_slip"] == "extrapolated"        # the default
+    assert rec["no_slip"] == "extrapolated"        # the defaults
+    assert rec["reflect"] == "normal"
     _assert_no_penetration(rec)
+
+
+def test_full_reflection_stops_droplet_impact(relaxed_drop):
+    """reflect = "full" (the paper's v -> -v) keeps the drop out too."""
+    _assert_no_penetration(impact(relaxed_drop, "proximity", 1.0, 2.5e-3, reflect="full"))
+
+
+def test_reflect_modes_act_on_the_right_components():
+    """One particle below the interface of a flat wall, moving into it and along it:
+    'full' inverts v, 'normal' inverts only v_z (the wall normal is +z)."""
+    L = 12 * DX
+    solid, layers = _plate(L)
+    out = {}
+    for mode in ("full", "normal"):
+        ps = pf.ParticleSet.from_arrays(solid, MASS, pf.SOLID)
+        ps.add(np.array([[L / 2 + 0.25 * DX, L / 2 + 0.25 * DX, -0.3 * DX]]), MASS, pf.FLUID,
+               v=np.array([0.3, -0.1, -0.5]))
+        dom = pf.Domain([0, 0, -(layers + 2) * DX], [L, L, 10 * DX], (True, True, False))
+        sim = pf.Simulation(ps, dom, pf.WendlandC2(h=H), pf.Tait(rho0=RHO0, c=C), mu=MU,
+                            force=_force(), wall=pf.ProximityRatioWall(reflect=mode), dx=DX,
+                            n_threads=1)
+        sim.attach()                      # the first force evaluation applies the wall
+        assert sim.wall.n_bounced == 1
+        out[mode] = sim.particles.v[sim.fluid_idx][0].copy()
+    np.testing.assert_allclose(out["full"], [-0.3, 0.1, 0.5], atol=1e-12)
+    np.testing.assert_allclose(out["normal"][:2], [0.3, -0.1], atol=0.02)  # normal ~ +z
+    assert out["normal"][2] > 0.45
 
 
 @pytest.mark.slow
@@ -230,6 +262,7 @@ def resting(kind, t_relax=2e-3, t_quiet=1e-3, guard=0.5, no_slip=None):
     sim.run(t_end=t_relax)
     state["damp"] = False
     nb0, s0 = sim.wall.n_bounced, sim.step
+    kz0 = len(sim.wall.bounce_z)
     zmin = [np.inf]
     phimin = [np.inf]
 
@@ -244,6 +277,7 @@ def resting(kind, t_relax=2e-3, t_quiet=1e-3, guard=0.5, no_slip=None):
     fi = sim.fluid_idx
     v = np.linalg.norm(sim.particles.v[fi], axis=1)
     out = dict(bounced=sim.wall.n_bounced - nb0, steps=sim.step - s0, zmin=zmin[0],
+               bounce_z=np.array(sim.wall.bounce_z[kz0:]),
                phimin=phimin[0], v50=float(np.median(v)), vmax=float(v.max()),
                mass_ok=sim.total_mass() == m0, count_ok=len(fi) == n0,
                wall_s=time.perf_counter() - t0, n=len(fi), no_slip=sim.wall.no_slip)
@@ -255,7 +289,8 @@ def resting(kind, t_relax=2e-3, t_quiet=1e-3, guard=0.5, no_slip=None):
 
 @pytest.mark.parametrize("kind", ["film", "cap"])
 def test_no_false_bounce_at_rest(kind):
-    """A monolayer film and a sessile drop resting on the wall: no bounce-back in 1 ms.
+    """A monolayer film and a sessile drop resting on the wall: no false bounce-back in 1 ms
+    (the film: none at all; the cap: only particles below the interface plane).
 
     The monolayer's particles have phi ~ 0.48 < 0.5 (missing fluid above them, §6 caveat)
     while sitting above the interface; the n_s > n0/2 guard keeps them from bouncing (without
@@ -265,7 +300,12 @@ def test_no_false_bounce_at_rest(kind):
     assert r["no_slip"] == "extrapolated"          # the default
     assert r["mass_ok"] and r["count_ok"]
     assert r["v50"] < 0.1                          # "at rest": thermal jitter only
-    assert r["zmin"] > -0.05 * DX                  # nothing crossed the interface ...
-    assert r["bounced"] == 0                       # ... and nothing bounced
+    assert r["zmin"] > -0.05 * DX                  # nothing went deeper than a hair ...
+    # ... and every bounce acted on a particle below the interface plane: none is false.
+    # The cap's contact-line particles jitter across the plane by ~0.001 dx and are
+    # returned (16 in 179 steps with reflect = "normal", 0 with "full": the tangential
+    # motion they keep brings them back to the plane more often, docs/walls_validation.md)
+    assert np.all(r["bounce_z"] < 0.0)
     if kind == "film":
-        assert r["phimin"] < 0.5                   # the paper's criterion alone would fire
+        assert r["bounced"] == 0                   # the monolayer never bounces ...
+        assert r["phimin"] < 0.5                   # ... though the paper's criterion would
