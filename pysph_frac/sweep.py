@@ -33,6 +33,7 @@ A *sweep file* (TOML) names a base scene and the values to vary; every combinati
     aperture = 0.002                        # m; default: fracture.aperture of the cases
     width = 0.1                             # m; default: fracture.width of the cases
     # paper = {D10 = "D10"}                 # column label -> paper column (smooth, D10, D20)
+    # paper_velocity_scale = 0.2817         # K_s(here)/K_s(paper): compare at equal q/K_s
 
 Presets. Any top-level table other than the reserved ``base, name, vary, overrides, analysis,
 table, presets`` is a preset group, named by a vary key's last component (``roughness``) or
@@ -172,7 +173,7 @@ PAPER_TIP = {"L_bar_sim_m": 0.010, "L_bar_exp_m": 0.0285, "eps": 0.1}
 
 _RESERVED = ("base", "name", "vary", "overrides", "analysis", "table", "presets")
 _ANALYSIS_KEYS = ("method", "start_depth", "end_depth", "t_start", "t_end", "dry_as_zero")
-_TABLE_KEYS = ("rows", "aperture", "width", "paper")
+_TABLE_KEYS = ("rows", "aperture", "width", "paper", "paper_velocity_scale")
 _PAPER_ALIASES = {"smooth": "smooth", "d10": "D10", "d20": "D20", "rough_d10": "D10",
                   "rough_d20": "D20"}
 
@@ -399,6 +400,10 @@ def sweep_from_dict(raw: Mapping[str, Any], source: str = "<dict>",
             errors.append(f"table.{k}: expected a number > 0 (m), got {table[k]!r}")
     if "paper" in table and not isinstance(table["paper"], Mapping):
         errors.append("table.paper: expected a table label = \"smooth\" | \"D10\" | \"D20\"")
+    if "paper_velocity_scale" in table and not (_is_number(table["paper_velocity_scale"])
+                                                and 0 < table["paper_velocity_scale"] <= 10):
+        errors.append("table.paper_velocity_scale: expected a number in (0, 10] (the ratio "
+                      f"K_s(sweep) / K_s(paper)), got {table['paper_velocity_scale']!r}")
 
     if errors:
         raise SweepError(source, errors)
@@ -844,10 +849,11 @@ def paper_column(label: str, mapping: Mapping[str, str] | None = None) -> str | 
     return _PAPER_ALIASES.get(label.lower())
 
 
-def _paper_row(q: float, tol: float = 0.02) -> int | None:
-    """Row of the paper's tables with specific discharge q [m/s] (within `tol`)."""
+def _paper_row(q: float, tol: float = 0.02, scale: float = 1.0) -> int | None:
+    """Row of the paper's tables with specific discharge q [m/s] (within `tol`), the
+    paper's q multiplied by ``scale`` (a dynamically similar set-up with another K_s)."""
     area = PAPER_SETUP["aperture_m"] * PAPER_SETUP["width_m"]
-    qs = [Q / area for Q in PAPER_TABLE1["Q"]]
+    qs = [scale * Q / area for Q in PAPER_TABLE1["Q"]]
     best = min(range(len(qs)), key=lambda i: abs(q / qs[i] - 1.0))
     return best if abs(q / qs[best] - 1.0) <= tol else None
 
@@ -925,20 +931,23 @@ def assemble_tables(sw: Sweep, out: str | os.PathLike[str], *,
 
     b = geo("aperture", "aperture", PAPER_SETUP["aperture_m"])
     d = geo("width", "width", PAPER_SETUP["width_m"])
+    # a dynamically similar set-up (other viscosity): compare at the same q/K_s, the
+    # paper's velocities times K_s(sweep)/K_s(paper)
+    pscale = float(sw.table.get("paper_velocity_scale", 1.0))
 
     def paper1(Q: float, col: str, what: str) -> float:
         pc = paper_column(col, mapping)
-        i = _paper_row(Q / (b * d))
+        i = _paper_row(Q / (b * d), scale=pscale)
         if pc is None or i is None:
             return math.nan
-        return float(PAPER_TABLE1[pc][what][i])
+        return pscale * float(PAPER_TABLE1[pc][what][i])
 
     def paper2(Q: float, col: str) -> float:
         pc = paper_column(col, mapping)
-        i = _paper_row(Q / (b * d))
+        i = _paper_row(Q / (b * d), scale=pscale)
         if pc is None or i is None:
             return math.nan
-        return float(PAPER_TABLE2[pc][i])
+        return pscale * float(PAPER_TABLE2[pc][i])
 
     def sim(Q: float, col: str, what: str) -> float:
         r = cell.get((Q, col))
@@ -951,7 +960,7 @@ def assemble_tables(sw: Sweep, out: str | os.PathLike[str], *,
         hdr += [f"{c}_v_mean", f"{c}_sd", f"{c}_n", f"paper_{c}_v_mean", f"paper_{c}_sd"]
     lines = []
     for Q in rows:
-        i = _paper_row(Q / (b * d))
+        i = _paper_row(Q / (b * d), scale=pscale)
         line: list[Any] = [Q, Q / (b * d), math.nan if i is None else PAPER_TABLE1["Q"][i]]
         for c in cols:
             r = cell.get((Q, c))
@@ -974,6 +983,10 @@ def assemble_tables(sw: Sweep, out: str | os.PathLike[str], *,
            f"over the sections (m/s). Paper rows matched by q = Q/(b d) (b = {b:g} m, "
            f"d = {d:g} m here; the paper's Q = q x {PAPER_SETUP['aperture_m']:g} m x "
            f"{PAPER_SETUP['width_m']:g} m)."]
+    if pscale != 1.0:
+        md += ["", f"Dynamically similar comparison: the paper's q, v̄, σ_v (and v* in "
+               f"Table 2) are multiplied by paper_velocity_scale = {pscale:g} = K_s(here) / "
+               f"K_s(paper), i.e. rows are matched at the same q/K_s."]
     written["table1.md"] = _write_text(out / "table1.md", "\n".join(md) + "\n")
 
     # Table 2

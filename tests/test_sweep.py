@@ -223,6 +223,18 @@ def test_run_skip_done_resume_and_tables(tmp_path):
     w = assemble_tables(sw, out)
     assert set(w) == {"table1.csv", "table1.md", "table2.csv", "table2.md", "fits.json"}
 
+    # a dynamically similar sweep (K_s 2x lower): rows matched at q/K_s, paper values scaled
+    sw.table["paper_velocity_scale"] = 0.5
+    assemble_tables(sw, out)
+    with open(out / "table1.csv") as f:
+        rows = list(csv.DictReader(f))
+    # q = 0.5 m/s here is q/K_s of the paper's q = 1 m/s: no paper row; q = 2.5 <-> paper 5.0: none;
+    # q = 0.02 <-> 0.04 (Q = 8e-6, smooth 0.25 m/s x 0.5)
+    assert float(rows[0]["paper_Q_m3_per_s"]) == 8e-6
+    assert float(rows[0]["paper_smooth_v_mean"]) == pytest.approx(0.125)
+    assert float(rows[0]["paper_smooth_sd"]) == pytest.approx(0.5 * 0.0813)
+    assert "paper_velocity_scale = 0.5" in (out / "table1.md").read_text()
+
 
 def test_validation_happens_before_any_run(tmp_path):
     sw = load_sweep(write_sweep(tmp_path))
