@@ -112,10 +112,10 @@ def test_dry_fracture_costs_no_wall_rows():
 
 
 # -- regimes of the reduced set-up (examples/reduced_fracture.toml) ---------------------------
-def _reduced_case(tmp_path, Q, c, t_end):
+def _reduced_case(tmp_path, Q, t_end):
     sc = load_scene(EXAMPLES / "reduced_fracture.toml").with_overrides(
-        {"injection.Q": Q, "eos.c": c, "run.t_end": t_end, "output.vtu_every": 0.0,
-         "output.dir": str(tmp_path)})
+        {"injection.Q": Q, "run.t_end": t_end, "output.vtu_every": 0.0,
+         "analysis.front_every": 2.5e-4, "output.dir": str(tmp_path)})
     sim, _ = sc.build(progress=False)
     sim.run(t_end=t_end)
     times, depths = load_front_csv(tmp_path / "front.csv")
@@ -125,25 +125,36 @@ def _reduced_case(tmp_path, Q, c, t_end):
     return front_statistics(v), Q / (b * d)
 
 
+# Measured values of these cases: docs/fracture_study.md (section "Regimes").
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason=(
-    "open (docs/fracture_study.md): with the default pushing inlet the fluid is still in "
-    "inertial free fall over the 2.4 cm reduced fracture (tau_1 = b^2/(pi^2 nu) = 0.31 s "
-    ">> run), measured v = 6.1 m/s at q = 4 m/s"))
 def test_stable_front_above_critical_flux(tmp_path):
-    """q = 4 m/s > K_s = 2.52 m/s: a flat front moving at v = q within 15 %."""
-    st, q = _reduced_case(tmp_path, 2.88e-4, 10.0, 0.013)
+    """q = 1.125 m/s = 1.58 K_s (the paper's q = 4 m/s): a flat front moving at v = q
+    within 15 %."""
+    st, q = _reduced_case(tmp_path, 8.1e-5, 0.026)
     assert st.mean == pytest.approx(q, rel=0.15)
     assert st.std < 0.05 * q
 
 
+@pytest.fixture(scope="module")
+def low_flux_case(tmp_path_factory):
+    """q = 0.0113 m/s = 0.016 K_s (the paper's Q = 8e-6, where its sigma_v peaks)."""
+    return _reduced_case(tmp_path_factory.mktemp("low_flux"), 8.1e-7, 0.1)
+
+
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason=(
-    "open (docs/fracture_study.md): no fingering yet in the reduced set-up; the front "
-    "stays nearly flat below Q_crit"))
-def test_unstable_front_below_critical_flux(tmp_path):
-    """q = 0.2 m/s < K_s: fingers outrun the mean flux (v > q), sections differ."""
-    st, q = _reduced_case(tmp_path, 1.44e-5, 2.5, 0.087)
-    assert st.mean > q
-    assert st.std > 0.05 * st.mean
+def test_front_outruns_the_flux_below_critical(low_flux_case):
+    """Below Q_crit the fluid runs far ahead of the mean flux, v > q, as in Table 1."""
+    st, q = low_flux_case
     assert math.isfinite(st.mean)
+    assert st.mean > 2.0 * q
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason=(
+    "not reproduced (docs/fracture_study.md): below Q_crit the injected sheet falls as a "
+    "flat front, sigma_v = 4e-4 m/s at q = 0.016 K_s (the stable case: 2e-3 m/s)"))
+def test_front_fingers_below_critical(low_flux_case):
+    """Below Q_crit the front is unstable: sigma_v well above the stable case's noise floor
+    (taken as 2 % of v; the stable case measures 0.2 %)."""
+    st, _ = low_flux_case
+    assert st.std > 0.02 * st.mean
