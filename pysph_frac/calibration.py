@@ -393,7 +393,7 @@ def cap_angle(sim: Simulation, L: float) -> float:
 
 def measure_contact_angle(s_ff: float, s_sf: float, res: Resolution, volume_dx3: float = 2000.0,
                           theta_init: float | Sequence[float] = 100.0,
-                          t_settle: float = 0.15, t_avg: float = 0.03, mu: float = 0.05
+                          t_settle: float = 0.4, t_avg: float = 0.03, mu: float = 0.05
                           ) -> dict[str, Any]:
     """Static (advancing) contact angle [deg] of a sessile drop (g = 0) on a flat particle wall.
 
@@ -404,12 +404,13 @@ def measure_contact_angle(s_ff: float, s_sf: float, res: Resolution, volume_dx3:
     infiltration front: the drop starts as a lattice cap at ``theta_init``
     (default 100°, above the angles calibrated) and spreads with viscosity
     ``mu`` [Pa s] (lower than the film/drop settling viscosity, since the contact
-    line moves at a speed ∝ σ/μ) until ``t_settle``; θ (:func:`cap_angle`) is then
-    averaged over ``t_avg``.  Several starts may be given (e.g. (100, 35) to
-    bracket the hysteresis); ``theta`` is then their mean and ``theta_spread``
-    half their difference.  ``theta_err`` combines the time scatter, the spread,
-    the creep still present (``creep_deg_per_s`` × t_avg) and the scatter of the
-    fits with different wall cuts (``fit_sys``, :func:`cap_angle`).
+    line moves at a speed ∝ σ/μ) until ``t_settle`` (0.4 s: at 0.15 s the drops
+    still spread by ~30 °/s, at 0.4 s they have stopped, docs/calibration.md §4.5);
+    θ (:func:`cap_angle`) is then averaged over ``t_avg``.  Several starts may be
+    given (e.g. (100, 35) to bracket the hysteresis); ``theta`` is then their mean
+    and ``theta_spread`` half their difference.  ``theta_err`` combines the time
+    scatter, the spread, the creep still present (``creep_deg_per_s`` × t_avg) and
+    the scatter of the fits with different wall cuts (``fit_sys``, :func:`cap_angle`).
     """
     t0 = time.perf_counter()
     inits = [theta_init] if isinstance(theta_init, (int, float)) else list(theta_init)

@@ -4,9 +4,9 @@ Physical answers (docs/calibration.md has the measurements behind every number):
 
 * fitter: on synthetic lattice caps it returns the construction angle within 3°;
 * sessile drops (slow): for three ratios s_sf/s_ff the angles of two drop sizes agree
-  within 5° (they do at 0.8 and 0.9, not at 0.7: a strict xfail, see below), θ falls
-  monotonically with the ratio, and a fresh run with the calibrated water-on-glass
-  parameters reproduces the requested 65° within 5° (measured 66.2°).
+  within 5° (not at 0.7: a strict xfail, see below), θ falls monotonically with the
+  ratio, and a fresh run with the calibrated water-on-glass parameters reproduces the
+  requested 65° within 5° (measured 64.6°, settle 0.4 s, reflect = "normal").
 """
 
 from __future__ import annotations
@@ -129,13 +129,14 @@ def test_mean_field_relations():
 
 
 # -- sessile drops ---------------------------------------------------------------------------------
-# Measured (docs/calibration.md §4.3, s_ff = 1.5e-5 N, advancing angle from 100°):
-#   s_sf/s_ff   0.7     0.8     0.9
-#   V = 2000   68.5°   59.6°   51.5°
-#   V = 4000   77.5°   63.6°   56.1°
-# The larger drop stops higher; at 0.7 by 9° even when run twice as long (a size-dependent
-# pinning of the advancing contact line), so that case is a strict xfail: it records the
-# discrepancy and turns into a failure (XPASS) if the model stops showing it.
+# Measured (docs/calibration.md §4.3-4.5, s_ff = 1.5e-5 N, advancing angle from 100°).
+# Present protocol (settle 0.4 s, reflect = "normal"): 0.7: 68.8° / 75.3° (V = 2000 / 4000),
+# 0.8: 57.3° / 61.9°; 0.744 (3000 cells): 64.6°.  Earlier protocol (0.15 s, full
+# bounce-back): 0.7: 68.5 / 77.5, 0.8: 59.6 / 63.6, 0.9: 51.5 / 56.1 (0.9 not rerun).
+# The larger drop stops higher; at 0.7 by 6.5° also when both have stopped (a
+# size-dependent pinning of the advancing contact line), so that case is a strict
+# xfail: it records the discrepancy and turns into a failure (XPASS) if the model stops
+# showing it.
 @pytest.fixture(scope="module")
 def sessile_sweep():
     res = cal.Resolution(threads=2)
@@ -147,7 +148,7 @@ def sessile_sweep():
 @pytest.mark.slow
 @pytest.mark.parametrize("q", [
     pytest.param(0.7, marks=pytest.mark.xfail(
-        strict=True, reason="size-dependent advancing angle at s_sf/s_ff = 0.7: 68.5 vs 77.5 deg "
+        strict=True, reason="size-dependent advancing angle at s_sf/s_ff = 0.7: 68.8 vs 75.3 deg "
         "(docs/calibration.md section 4.3)")),
     0.8, 0.9])
 def test_sessile_angle_size_independent(sessile_sweep, q):
