@@ -2,7 +2,8 @@
 # compressed (CSR) full neighbour list.  Each query particle owns its row, so the
 # build is a deterministic gather: two passes (count, fill) in prange, the row
 # order fixed by the stencil order and the cell order.  The list is built with
-# cutoff h + skin and reused until a particle has moved skin/2 (Verlet list).
+# cutoff h + skin and reused until the two largest displacements sum to the skin
+# (Verlet list).
 
 from libc.math cimport floor, fmod, INFINITY
 from libc.stdlib cimport malloc, calloc, realloc, free
@@ -318,11 +319,17 @@ cdef void _concat(object nb_arr, int** bufs, Py_ssize_t* used, long long[::1] bo
             memcpy(&nb[offs[bounds[b]]], bufs[b], used[b] * sizeof(int))
 
 
-def max_displacement(double[:, ::1] x, double[:, ::1] x0, int[::1] idx, CBox box):
-    """Largest minimum-image |x_i - x0_i| over idx (for the Verlet-list rebuild test)."""
+def two_largest_displacements(double[:, ::1] x, double[:, ::1] x0, int[::1] idx, CBox box):
+    """The two largest minimum-image |x_i - x0_i| over idx, as (first, second).
+
+    Two particles that were beyond h + skin at the build can have come within h
+    only if their displacements sum to more than the skin; a fixed solid only if
+    the fluid particle moved more than the skin.  So the list stays valid while
+    first + second <= skin, which tolerates one fast particle twice as long as
+    the usual 2 max |d| <= skin."""
     cdef Py_ssize_t q, i
     cdef double d[3]
-    cdef double m = 0.0, r2
+    cdef double m1 = 0.0, m2 = 0.0, r2
     with nogil:
         for q in range(idx.shape[0]):
             i = idx[q]
@@ -331,9 +338,12 @@ def max_displacement(double[:, ::1] x, double[:, ::1] x0, int[::1] idx, CBox box
             d[2] = x[i, 2] - x0[i, 2]
             min_image(&box.b, d)
             r2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
-            if r2 > m:
-                m = r2
-    return sqrt(m)
+            if r2 > m1:
+                m2 = m1
+                m1 = r2
+            elif r2 > m2:
+                m2 = r2
+    return sqrt(m1), sqrt(m2)
 
 
 cdef inline double fmod_pos(double u, double L) noexcept nogil:
@@ -357,3 +367,77 @@ def wrap_periodic(double[:, ::1] x, int[::1] idx, CBox box):
                 if box.b.periodic[a]:
                     if x[i, a] < box.b.lo[a] or x[i, a] >= box.b.lo[a] + box.b.L[a]:
                         x[i, a] = box.b.lo[a] + fmod_pos(x[i, a] - box.b.lo[a], box.b.L[a])
+
+
+def transpose_rows(long long[::1] offs, int[::1] nbrs, int[::1] query, signed char[::1] phase,
+                   int want):
+    """Rows of the `want`-phase particles built by transposing a neighbour list.
+
+    The cutoff test is symmetric, so j is in row i exactly when i is in row j: the
+    rows of the solids next to fluid follow from the fluid rows in O(pairs), with
+    no second cell search.  Returns (active int32: the `want`-phase particles found
+    in any row, ascending; offsets int64; neighbours int32 ascending within a row,
+    in the order of `query`; has uint8 per input row: 1 if it holds such a particle).
+    Serial and order-fixed, so the result does not depend on the thread count.
+    """
+    cdef Py_ssize_t nq = query.shape[0], n = phase.shape[0], q, k, j, r, na = 0
+    cnt_arr = np.zeros(n, dtype=np.int64)
+    has_arr = np.zeros(nq, dtype=np.uint8)
+    cdef long long[::1] cnt = cnt_arr
+    cdef unsigned char[::1] has = has_arr
+    with nogil:
+        for q in range(nq):
+            for k in range(offs[q], offs[q + 1]):
+                j = nbrs[k]
+                if phase[j] == want:
+                    cnt[j] += 1
+                    has[q] = 1
+        for j in range(n):
+            if cnt[j] > 0:
+                na += 1
+    active_arr = np.empty(na, dtype=np.int32)
+    roff_arr = np.zeros(na + 1, dtype=np.int64)
+    cdef int[::1] active = active_arr
+    cdef long long[::1] roff = roff_arr
+    row_arr = np.full(n, -1, dtype=np.int64)
+    cdef long long[::1] row = row_arr
+    with nogil:
+        r = 0
+        for j in range(n):
+            if cnt[j] > 0:
+                active[r] = <int> j
+                row[j] = r
+                roff[r + 1] = roff[r] + cnt[j]
+                cnt[j] = roff[r]          # reused as the fill cursor
+                r += 1
+    out_arr = np.empty(roff[na], dtype=np.int32)
+    cdef int[::1] out = out_arr
+    with nogil:
+        for q in range(nq):
+            for k in range(offs[q], offs[q + 1]):
+                j = nbrs[k]
+                if phase[j] == want:
+                    out[cnt[j]] = query[q]
+                    cnt[j] += 1
+    return active_arr, roff_arr, out_arr, has_arr
+
+
+def select_rows(long long[::1] offs, int[::1] nbrs, int[::1] query, long long[::1] sel):
+    """Sub-list of a CSR neighbour list: the rows `sel` (indices into `query`), in order."""
+    cdef Py_ssize_t ns = sel.shape[0], s, q
+    so_arr = np.zeros(ns + 1, dtype=np.int64)
+    sq_arr = np.empty(ns, dtype=np.int32)
+    cdef long long[::1] so = so_arr
+    cdef int[::1] sq = sq_arr
+    for s in range(ns):
+        q = sel[s]
+        so[s + 1] = so[s] + offs[q + 1] - offs[q]
+        sq[s] = query[q]
+    sn_arr = np.empty(so[ns], dtype=np.int32)
+    cdef int[::1] sn = sn_arr
+    with nogil:
+        for s in range(ns):
+            q = sel[s]
+            if offs[q + 1] > offs[q]:
+                memcpy(&sn[so[s]], &nbrs[offs[q]], (offs[q + 1] - offs[q]) * sizeof(int))
+    return so_arr, sn_arr, sq_arr

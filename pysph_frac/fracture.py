@@ -125,13 +125,14 @@ def inlet_cells(field: HeightField, spec: FractureSpec, dx: float, z: float) -> 
 
 def make_inlet_outlet(spec: FractureSpec, field: HeightField, Q: float, dx: float, mass: float,
                       z_top: float, rho0: float, jitter: float = 0.1, seed: int = 0,
-                      piston: float | None = None, mode: str = "push"
-                      ) -> tuple[ConstantFluxInlet, Outlet]:
+                      piston: float | None = None, mode: str = "push",
+                      outlet_slack: float = 0.0) -> tuple[ConstantFluxInlet, Outlet]:
     """Inlet at the top of the buffer and the outlet at z = -L.
 
     ``piston`` [m]: length of the kinematic zone below the insertion plane (None:
     the whole buffer, down to the fracture top z = 0; 0: particles are free as soon
-    as the next layer is inserted, one dx below).
+    as the next layer is inserted, one dx below).  ``outlet_slack`` [m]: see
+    :class:`pysph_frac.sources.Outlet`.
     """
     cells = inlet_cells(field, spec, dx, 0.0)
     top = z_top - 0.5 * dx
@@ -139,7 +140,7 @@ def make_inlet_outlet(spec: FractureSpec, field: HeightField, Q: float, dx: floa
     inlet = ConstantFluxInlet(Q, cells, (0, 1), 2, top=top, release=release, dx=dx,
                               mass=mass, flow_sign=-1, rho0=rho0, jitter=jitter, seed=seed,
                               mode=mode)
-    return inlet, Outlet(2, -spec.length, flow_sign=-1)
+    return inlet, Outlet(2, -spec.length, flow_sign=-1, slack=outlet_slack)
 
 
 def hydraulics(spec: FractureSpec, rho: float, mu: float) -> dict[str, float]:

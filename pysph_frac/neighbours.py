@@ -3,7 +3,8 @@
 Only the rows the scene needs are built:
 - every fluid particle gets a full row (fluid and solid neighbours) within h + skin;
 - a solid particle gets a row (fluid neighbours only) only when some fluid
-  particle is within h + skin of it ("active" solids).  Solids far from any fluid
+  particle is within h + skin of it ("active" solids).  These rows are the
+  transpose of the fluid rows (no second search).  Solids far from any fluid
   cost nothing beyond one counting-sort pass.
 The solid-solid part of a fixed solid's density never changes and is summed once.
 """
@@ -31,7 +32,7 @@ class NeighbourList:
 
 
 class VerletNeighbours:
-    """Rebuilds the lists when any fluid particle has moved more than skin/2.
+    """Rebuilds the lists when the two largest fluid displacements sum to more than skin.
 
     Parameters
     ----------
@@ -52,13 +53,15 @@ class VerletNeighbours:
         self.solid: NeighbourList | None = None
         self.solid_base: np.ndarray | None = None  # solid-solid density part per active row
         self._near_wall: NeighbourList | None = None
+        self._has_solid_nbr: np.ndarray | None = None
 
     def needs_rebuild(self, ps: ParticleSet, fluid_idx: np.ndarray, domain: Domain) -> bool:
         if self.x_build is None or self.x_build.shape != ps.x.shape:
             return True
         if len(fluid_idx) == 0:
             return False
-        return _core.max_displacement(ps.x, self.x_build, fluid_idx, domain.cbox) > 0.5 * self.skin
+        d1, d2 = _core.two_largest_displacements(ps.x, self.x_build, fluid_idx, domain.cbox)
+        return d1 + d2 > self.skin
 
     def build(self, ps: ParticleSet, domain: Domain, kernel: _core.CKernel, n_threads: int,
               x_build: np.ndarray | None = None) -> bool:
@@ -84,13 +87,12 @@ class VerletNeighbours:
         offs, nb = _core.query_neighbours(x, fluid_idx, coord, start, lst, ncell, domain.cbox,
                                           self.cutoff, ps.phase, -1, n_threads)
         self.fluid = NeighbourList(offs, nb, fluid_idx)
-        self._phase = ps.phase
         has_solid = bool(np.any(ps.phase == SOLID))
+        self._has_solid_nbr = None
         if has_solid:
-            sel = nb[ps.phase[nb] == SOLID]
-            active = np.unique(sel).astype(np.int32)
-            so, sn = _core.query_neighbours(x, active, coord, start, lst, ncell, domain.cbox,
-                                            self.cutoff, ps.phase, FLUID, n_threads)
+            # the solid rows (fluid neighbours only) are the transpose of the fluid rows
+            active, so, sn, self._has_solid_nbr = _core.transpose_rows(
+                offs, nb, fluid_idx, ps.phase, SOLID)
             self.solid = NeighbourList(so, sn, active)
             self.solid_base = self._solid_solid_density(ps, domain, kernel, active, x, coord,
                                                         start, lst, ncell, n_threads)
@@ -121,17 +123,11 @@ class VerletNeighbours:
         """Sub-list of the fluid rows that have at least one solid neighbour (cached)."""
         if self._near_wall is None and self.fluid is not None:
             fl = self.fluid
-            counts = np.diff(fl.offsets)
-            row = np.repeat(np.arange(len(fl.query)), counts)
-            has = np.bincount(row, weights=(self._phase[fl.nbrs] == SOLID),
-                              minlength=len(fl.query)) > 0
-            sel = np.flatnonzero(has)
-            lens = counts[sel]
-            offs = np.zeros(len(sel) + 1, dtype=np.int64)
-            np.cumsum(lens, out=offs[1:])
-            take = np.repeat(fl.offsets[sel] - offs[:-1], lens) + np.arange(offs[-1])
-            self._near_wall = NeighbourList(offs, np.ascontiguousarray(fl.nbrs[take]),
-                                            np.ascontiguousarray(fl.query[sel]))
+            has = self._has_solid_nbr
+            sel = (np.flatnonzero(has) if has is not None else np.zeros(0, np.int64))
+            offs, nbrs, query = _core.select_rows(fl.offsets, fl.nbrs, fl.query,
+                                                  sel.astype(np.int64))
+            self._near_wall = NeighbourList(offs, nbrs, query)
         return self._near_wall
 
     def invalidate(self) -> None:

@@ -253,6 +253,9 @@ _INJECTION = (
     Param("mode", "", "'push': the zone holds only particles slower than q (the inlet never"
           " pulls); 'piston': the zone moves rigidly at q", default="push", kind="str",
           choices=("push", "piston")),
+    Param("outlet_slack", "m", "particles past the outlet plane are removed at the next "
+          "neighbour-list rebuild, or at once when one is this far past it (0: always at "
+          "once); None: h", default=None, low=0.0, allow_none=True),
 )
 _ANALYSIS = (
     Param("front_every", "s", "front sampling interval (Eq 24)", default=1e-3, low=0.0,
@@ -741,7 +744,9 @@ def _fracture(cfg: dict[str, Any], dx: float, h: float, errors: list[str]
         inj = cfg["injection"]
         inlet, outlet = make_inlet_outlet(spec, field, inj["Q"], dx, mass, z_top, rho0,
                                           inj["jitter"], inj["seed"], inj["piston"],
-                                          inj["mode"])
+                                          inj["mode"],
+                                          h if inj["outlet_slack"] is None
+                                          else inj["outlet_slack"])
         out["inlet"], out["outlet"] = inlet, outlet
         blocks.append(_Block("fluid", 0, {"shape": "inlet_piston",
                                           "velocity": tuple(inlet.velocity.tolist())},
@@ -955,8 +960,14 @@ def _param_rows(params: Sequence[Param]) -> list[str]:
 
 
 def schema_markdown() -> str:
-    """Markdown tables of the declared params of every registered component and shape."""
+    """Markdown tables of the declared params of every section, component and shape."""
     out = []
+    plain = dict(_PLAIN, fracture=_FRACTURE, injection=_INJECTION, analysis=_ANALYSIS)
+    for section, params in plain.items():
+        out += [f"### `[{section}]`", "",
+                "| key | unit | default | allowed | meaning |", "|---|---|---|---|---|"]
+        out += _param_rows(params)
+        out.append("")
     for section, (kind, default) in _COMPONENTS.items():
         for name in names(kind):
             cls = lookup(kind, name)

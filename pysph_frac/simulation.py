@@ -162,6 +162,10 @@ class Simulation:
         self.solid_idx = ps.indices(SOLID)
         self.moving_idx = self.fluid_idx
 
+    def rebuild_due(self) -> bool:
+        """Whether the next step rebuilds the neighbour list (at the current positions)."""
+        return self.nlist.needs_rebuild(self.particles, self.moving_idx, self.domain)
+
     def particles_changed(self) -> None:
         """Call after adding or removing particles (sources, outlets)."""
         self._index()

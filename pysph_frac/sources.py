@@ -146,26 +146,42 @@ class ConstantFluxInlet:
 
 
 class Outlet:
-    """Delete fluid particles beyond ``position`` along ``axis`` (flow_sign -1: below it)."""
+    """Delete fluid particles beyond ``position`` [m] along ``axis`` (flow_sign -1: below it).
+
+    A removal renumbers the particles and so forces a neighbour-list rebuild.  With
+    ``slack`` [m] > 0 the particles that have crossed wait, still moving, until a
+    rebuild is due anyway, or until one of them is more than ``slack`` beyond the
+    plane: in a fracture particles reach the outlet every few steps, and removing
+    them at once made most of the list builds (measured, docs/performance.md).
+    The wait is decided from the positions alone, so a restart repeats it.
+    """
 
     state_key = "outlet"
 
-    def __init__(self, axis: int, position: float, flow_sign: int = -1) -> None:
+    def __init__(self, axis: int, position: float, flow_sign: int = -1,
+                 slack: float = 0.0) -> None:
+        if not slack >= 0:
+            raise ValueError(f"outlet slack: must be >= 0 m, got {slack}")
         self.axis = axis
         self.position = float(position)
         self.flow_sign = int(flow_sign)
+        self.slack = float(slack)
         self.removed_mass = 0.0
         self.removed = 0
 
     def apply(self, sim: Any) -> None:
         ps = sim.particles
-        z = ps.x[:, self.axis]
-        out = (ps.phase == FLUID) & ((z - self.position) * self.flow_sign > 0)
-        if np.any(out):
-            self.removed_mass += float(ps.m[out].sum())
-            self.removed += int(out.sum())
-            ps.remove(out)
-            sim.particles_changed()
+        beyond = (ps.x[:, self.axis] - self.position) * self.flow_sign
+        out = (ps.phase == FLUID) & (beyond > 0)
+        if not np.any(out):
+            return
+        if (self.slack > 0 and float(beyond[out].max()) <= self.slack
+                and not sim.rebuild_due()):
+            return
+        self.removed_mass += float(ps.m[out].sum())
+        self.removed += int(out.sum())
+        ps.remove(out)
+        sim.particles_changed()
 
     def state(self) -> dict[str, Any]:
         return {"removed_mass": self.removed_mass, "removed": self.removed}

@@ -158,3 +158,41 @@ def test_front_fingers_below_critical(low_flux_case):
     (taken as 2 % of v; the stable case measures 0.2 %)."""
     st, _ = low_flux_case
     assert st.std > 0.02 * st.mean
+
+
+def _fall_through_outlet(slack_h: float, n_removed: int = 100):
+    """A column falling through an outlet at z = -1 mm; checks the mass account per step."""
+    from pysph_frac.sources import Outlet
+
+    d = {
+        "run": {"name": "fall", "t_end": 1.0},
+        "output": {"vtu_every": 0.0},
+        "domain": {"lo": [0.0, 0.0, -8e-3], "hi": [2.4e-3, 2.4e-3, 4e-3],
+                   "periodic": [True, True, False]},
+        "particles": {"dx": 2e-4},
+        "fluid": [{"shape": "box", "lo": [0.0, 0.0, 0.0], "hi": [2.4e-3, 2.4e-3, 2.4e-3],
+                   "velocity": [0.0, 0.0, -0.5]}],
+        "eos": {"c": 5.0},
+        "gravity": {"g": [0.0, 0.0, -9.81]},
+    }
+    sim = scene_from_dict(d).make_simulation(threads=1)
+    sim.attach()
+    out = Outlet(2, -1e-3, flow_sign=-1, slack=slack_h * sim.h)
+    sim.sources.append(out)
+    m0 = sim.total_mass()
+    beyond_max = 0.0
+    while out.removed < n_removed:
+        sim.run(n_steps=1)
+        assert sim.total_mass() + out.removed_mass == pytest.approx(m0, rel=1e-12)
+        z = sim.particles.x[sim.fluid_idx, 2]
+        beyond_max = max(beyond_max, float(np.max(-1e-3 - z, initial=0.0)))
+    return sim, out, beyond_max
+
+
+def test_outlet_removes_within_slack_and_keeps_the_mass_account():
+    """Removed + present mass is the initial mass at every step, and no particle is ever
+    more than the slack past the plane after the sources (0: none past it at all)."""
+    _, _, beyond0 = _fall_through_outlet(0.0)
+    sim1, _, beyond1 = _fall_through_outlet(1.0)
+    assert beyond0 == 0.0
+    assert 0.0 < beyond1 <= sim1.h

@@ -231,7 +231,7 @@ def test_rebuild_from_same_positions_keeps_order():
 
 
 def test_verlet_rebuild_criterion():
-    """Rebuild is needed exactly when some fluid particle moved more than skin/2."""
+    """Rebuild exactly when the two largest fluid displacements sum to more than the skin."""
     lo, hi, per, x = _case("periodic_random")
     ps = _particles(x, np.zeros(len(x)))
     dom = pf.Domain(lo, hi, per)
@@ -239,12 +239,56 @@ def test_verlet_rebuild_criterion():
     nl.build(ps, dom, pf.WendlandC2(h=H).compiled(), 1)
     fluid = ps.indices(pf.FLUID)
     assert not nl.needs_rebuild(ps, fluid, dom)
-    ps.x[7, 0] += 0.49 * SKIN
+    ps.x[7, 0] += 0.99 * SKIN          # one fast particle alone may use the whole skin
     assert not nl.needs_rebuild(ps, fluid, dom)
     ps.x[7, 0] += 0.02 * SKIN
     assert nl.needs_rebuild(ps, fluid, dom)
+    ps.x[7] = nl.x_build[7] + [0.0, 0.0, 0.6 * SKIN]
+    ps.x[11] = nl.x_build[11] - [0.0, 0.0, 0.39 * SKIN]
+    assert not nl.needs_rebuild(ps, fluid, dom)
+    ps.x[11] = nl.x_build[11] - [0.0, 0.0, 0.41 * SKIN]
+    assert nl.needs_rebuild(ps, fluid, dom)
+    ps.x[11] = nl.x_build[11]
     # a move across the periodic seam counts by its minimum image
     ps.x[7] = nl.x_build[7]
     L = hi[1] - lo[1]
     ps.x[9, 1] = nl.x_build[9, 1] + L  # same point, one period away
     assert not nl.needs_rebuild(ps, fluid, dom)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_verlet_list_complete_while_no_rebuild_is_due(seed):
+    """Moves that the criterion accepts never bring a pair within h that the list lacks
+    (brute force, fluid-fluid and fluid-solid), including the worst case of two
+    particles moving straight at each other."""
+    lo, hi, per, x = _case("mixed_lattice")
+    rng = np.random.default_rng(seed)
+    ph = np.where(rng.random(len(x)) < 0.4, pf.SOLID, pf.FLUID).astype(np.int8)
+    ps = _particles(x, np.zeros(len(x)))
+    ps.phase[:] = ph
+    dom = pf.Domain(lo, hi, per)
+    nl = VerletNeighbours(H, SKIN)
+    nl.build(ps, dom, pf.WendlandC2(h=H).compiled(), 1)
+    fluid = ps.indices(pf.FLUID)
+    xb = nl.x_build
+    # random directions, lengths scaled so that the two largest sum to 0.999 skin
+    d = rng.normal(size=(len(fluid), 3))
+    d /= np.linalg.norm(d, axis=1)[:, None]
+    mag = rng.random(len(fluid)) * 0.3 * SKIN
+    i, j = rng.choice(len(fluid), 2, replace=False)
+    mag[i], mag[j] = 0.5 * SKIN, 0.499 * SKIN
+    # the pair (i, j) moves straight at each other
+    u = xb[fluid[j]] - xb[fluid[i]]
+    d[i], d[j] = u / np.linalg.norm(u), -u / np.linalg.norm(u)
+    ps.x[fluid] = xb[fluid] + d * mag[:, None]
+    assert not nl.needs_rebuild(ps, fluid, dom)
+    ref_lists = ref.neighbour_lists(ps.x, H, lo, hi, per)
+    rows = {int(q): set(r.tolist()) for q, r in
+            zip(nl.fluid.query, _rows(nl.fluid.offsets, nl.fluid.nbrs), strict=True)}
+    srows = {int(q): set(r.tolist()) for q, r in
+             zip(nl.solid.query, _rows(nl.solid.offsets, nl.solid.nbrs), strict=True)}
+    for a in fluid:
+        assert set(ref_lists[a].tolist()) <= rows[int(a)], f"fluid row {a} misses a pair"
+    for a in np.flatnonzero(ps.phase == pf.SOLID):
+        need = {int(b) for b in ref_lists[a] if ps.phase[b] == pf.FLUID}
+        assert need <= srows.get(int(a), set()), f"solid row {a} misses a fluid pair"
