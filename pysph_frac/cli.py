@@ -76,7 +76,10 @@ def _parser() -> argparse.ArgumentParser:
     w.add_argument("--out", metavar="DIR",
                    help="sweep folder (default: runs/<sweep name>)")
     w.add_argument("--threads", type=int, metavar="N",
-                   help="OpenMP threads per case, -1 = all (default: the scene's)")
+                   help="OpenMP threads per case, -1 = all (default: the scene's; "
+                        "with --jobs: cores // jobs)")
+    w.add_argument("--jobs", type=int, default=1, metavar="N",
+                   help="cases run at the same time, each in its own process (default 1)")
     w.add_argument("--dry-run", action="store_true", dest="dry_run",
                    help="validate every case and list them with their status; run nothing")
     w.add_argument("--report-only", action="store_true", dest="report_only",
@@ -362,6 +365,9 @@ def _sweep(args: argparse.Namespace) -> int:
     if args.threads is not None and (args.threads == 0 or args.threads < -1):
         _err(f"--threads: must be -1 (all cores) or >= 1, got {args.threads}")
         return EXIT_INPUT
+    if args.jobs < 1:
+        _err(f"--jobs: must be >= 1, got {args.jobs}")
+        return EXIT_INPUT
     with _logging(args.log_level):
         try:
             sw = load_sweep(args.sweep)
@@ -372,7 +378,7 @@ def _sweep(args: argparse.Namespace) -> int:
         try:
             with _tqdm_safe_logging():
                 status = run_sweep(sw, out, args.threads, dry_run=args.dry_run,
-                                   report_only=args.report_only, echo=print)
+                                   report_only=args.report_only, echo=print, jobs=args.jobs)
         except KeyboardInterrupt:
             _err(f"interrupted; finished cases keep their done.json, the running one its "
                  f"checkpoints: rerun `pysph-frac sweep {args.sweep}` to continue")

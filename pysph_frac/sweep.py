@@ -678,10 +678,23 @@ def case_status(out: Path, case: Case) -> str:
     return "new"
 
 
+def _timed_run(runner: Runner, case: Case, d: Path, threads: int | None,
+               log_level: int | None = None) -> float:
+    """Run one case; its wall time [s] (module level, so a process pool can pickle it).
+
+    ``log_level``: level of the "pysph_frac" logger in a worker process, so that its
+    run.log gets the lines the serial sweep would write."""
+    if log_level is not None:
+        logging.getLogger("pysph_frac").setLevel(log_level)
+    t0 = time.perf_counter()
+    runner(case, d, threads)
+    return time.perf_counter() - t0
+
+
 def run_sweep(sw: Sweep, out: str | os.PathLike[str], threads: int | None = None, *,
               dry_run: bool = False, report_only: bool = False, runner: Runner | None = None,
               validate: Validator | None = None,
-              echo: Callable[[str], None] | None = None) -> dict[str, str]:
+              echo: Callable[[str], None] | None = None, jobs: int = 1) -> dict[str, str]:
     """Run every case of a sweep that is not done yet, then assemble the tables.
 
     Parameters
@@ -703,6 +716,12 @@ def run_sweep(sw: Sweep, out: str | os.PathLike[str], threads: int | None = None
         All cases are validated before the first one runs.
     echo : callable, optional
         Receives one line per case (default: the module logger at INFO).
+    jobs : int
+        Cases run at the same time, each in its own process (default 1: one after the
+        other, in this process).  With ``jobs > 1`` the runner must be picklable (the
+        default is), and ``threads`` defaults to cores // jobs.  Two 1-thread cases use
+        a 2-core machine better than one 2-thread case: the per-step NumPy work and the
+        list builds are serial.
 
     Returns
     -------
@@ -744,39 +763,74 @@ def run_sweep(sw: Sweep, out: str | os.PathLike[str], threads: int | None = None
             say(f"[{i}/{len(cases)}] {c.name}: {st}; {over}")
         say(f"{len(cases)} case(s) in {out} (dry run: nothing run or written)")
         return status
+    if jobs < 1:
+        raise ValueError(f"jobs: must be >= 1, got {jobs}")
     out.mkdir(parents=True, exist_ok=True)
     _write_manifest(sw, out, cases)
+    todo = []
     for i, c in enumerate(cases, 1):
-        d = out / c.name
-        if (d / DONE).exists():
+        if (out / c.name / DONE).exists():
             status[c.name] = "done"
             say(f"[{i}/{len(cases)}] {c.name}: done, skipped")
-            continue
-        say(f"[{i}/{len(cases)}] {c.name}: running"
+        else:
+            todo.append((i, c))
+
+    def start(i: int, c: Case, verb: str = "running") -> Path:
+        say(f"[{i}/{len(cases)}] {c.name}: {verb}"
             + (" (resuming)" if case_status(out, c) == "partial" else ""))
+        d = out / c.name
         d.mkdir(parents=True, exist_ok=True)
-        t0 = time.perf_counter()
-        try:
-            runner(c, d, threads)
-        except KeyboardInterrupt:
-            raise
-        except Exception as exc:
-            log.error("case %s failed: %s: %s", c.name, type(exc).__name__, exc)
+        return d
+
+    def finish(i: int, c: Case, d: Path, wall: float | BaseException) -> None:
+        if isinstance(wall, BaseException):
+            log.error("case %s failed: %s: %s", c.name, type(wall).__name__, wall)
             status[c.name] = "failed"
-            continue
+            return
         front = case_front(sw, d)
         if front is None:
             log.warning("case %s: no %s (does the base scene have an [analysis] section?)",
                         c.name, FRONT_CSV)
         write_json_atomic(d / DONE, _json_clean({
             "case": c.name, "values": c.values, "labels": c.labels, "overrides": c.overrides,
-            "front": front, "wall_time_s": time.perf_counter() - t0,
+            "front": front, "wall_time_s": wall, "threads": threads, "jobs": jobs,
             "finished_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         }))
         status[c.name] = "ran"
         if front is not None:
             say(f"[{i}/{len(cases)}] {c.name}: v_mean = {front['v_mean']:.4g} m/s, "
-                f"sigma_v = {front['v_std']:.3g} m/s ({front['n']} sections)")
+                f"sigma_v = {front['v_std']:.3g} m/s ({front['n']} sections), "
+                f"{wall:.0f} s")
+
+    if jobs == 1 or len(todo) <= 1:
+        for i, c in todo:
+            d = start(i, c)
+            try:
+                wall: float | BaseException = _timed_run(runner, c, d, threads)
+            except KeyboardInterrupt:
+                raise
+            except Exception as exc:
+                wall = exc
+            finish(i, c, d, wall)
+    else:
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
+
+        if threads is None:
+            threads = max(1, (os.cpu_count() or 1) // jobs)
+        level = logging.getLogger("pysph_frac").getEffectiveLevel()
+        # spawn, not fork: a forked OpenMP runtime can hang in the child
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as ex:
+            futs = [(i, c, d, ex.submit(_timed_run, runner, c, d, threads, level))
+                    for i, c in todo for d in [start(i, c, f"queued ({jobs} at a time)")]]
+            for i, c, d, f in futs:
+                try:
+                    wall = f.result()
+                except KeyboardInterrupt:
+                    raise
+                except Exception as exc:
+                    wall = exc
+                finish(i, c, d, wall)
     assemble_tables(sw, out)
     return status
 

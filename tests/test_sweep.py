@@ -362,3 +362,25 @@ def test_reduced_fracture_is_compared_at_the_same_specific_discharge(tmp_path):
     with open(out / "table2.csv") as f:
         (row2,) = list(csv.DictReader(f))
     assert float(row2["paper_D10_vstar"]) == 360.0
+
+
+def test_parallel_jobs_run_real_cases_like_the_serial_sweep(tmp_path, caplog):
+    """--jobs 2: two cases in two processes give the same front.csv as one after the other,
+    with done.json, run.log lines at the parent's log level and the tables."""
+    pytest.importorskip("h5py")
+    caplog.set_level(logging.INFO, logger="pysph_frac")
+    (tmp_path / "tiny.toml").write_text(TINY_FRACTURE.replace("t_end = 0.0015", "t_end = 6e-4"))
+    (tmp_path / "sw.toml").write_text('base = "tiny.toml"\n[vary]\n"injection.Q" = [2e-6, 3e-6]\n'
+                                      '"fracture.roughness" = ["smooth"]\n')
+    sw = load_sweep(tmp_path / "sw.toml")
+    serial = run_sweep(sw, tmp_path / "serial", 1)
+    para = run_sweep(sw, tmp_path / "para", 1, jobs=2)
+    assert serial == para == {"Q=2e-06_roughness=smooth": "ran", "Q=3e-06_roughness=smooth": "ran"}
+    for name in para:
+        a, b = tmp_path / "serial" / name, tmp_path / "para" / name
+        assert (a / FRONT_CSV).read_text() == (b / FRONT_CSV).read_text()
+        assert json.loads((b / DONE).read_text())["jobs"] == 2
+        assert "effect: pairwise force" in (b / "run.log").read_text()
+    assert (tmp_path / "para" / "table1.csv").exists()
+    with pytest.raises(ValueError, match="jobs"):
+        run_sweep(sw, tmp_path / "x", 1, jobs=0)
