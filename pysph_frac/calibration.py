@@ -334,12 +334,15 @@ def _unwrap_lateral(x: np.ndarray, L: float) -> np.ndarray:
 
 
 def sessile_sim(s_ff: float, s_sf: float, res: Resolution, volume_dx3: float,
-                theta_init: float, mu: float | None = None, theta_min: float = 30.0
-                ) -> tuple[Simulation, float]:
+                theta_init: float, mu: float | None = None, theta_min: float = 30.0,
+                seed: int = 0) -> tuple[Simulation, float]:
     """A sessile drop: a lattice spherical cap at ``theta_init`` [deg] of ``volume_dx3`` cells
     on a flat wall of n_wall_layers(h, dx) particle layers (interface z = 0), periodic
-    laterally with room for the base of a cap at ``theta_min`` plus 3 h.  Returns
-    (simulation, lateral period [m])."""
+    laterally with room for the base of a cap at ``theta_min`` plus 3 h.  ``seed`` 0: the
+    cap's lattice columns stand on the wall's; seed > 0: the cap is turned about the
+    vertical by a random angle and shifted by a random sub-cell offset, so each seed
+    gives the drop another registry with the wall lattice.  Returns (simulation,
+    lateral period [m])."""
     dx, h = res.dx, res.h
     V = volume_dx3 * dx**3
     Rs, Hc = spherical_cap_params(V, math.radians(theta_init))
@@ -352,7 +355,15 @@ def sessile_sim(s_ff: float, s_sf: float, res: Resolution, volume_dx3: float,
     solid, gap_lo, _ = parallel_plates([0, 0, 0], [Lx, Lx, 1.0], dx, dx, 2, layers,
                                        center=0.5 * dx)
     solid = solid[solid[:, 2] < gap_lo]  # lower plate only; interface at z = 0
-    cap = spherical_cap_lattice([0.5 * Lx + 0.5 * dx, 0.5 * Lx + 0.5 * dx, 0.0], Rs, Hc, 2, dx)
+    c0 = 0.5 * Lx + 0.5 * dx
+    cap = spherical_cap_lattice([c0, c0, 0.0], Rs, Hc, 2, dx)
+    if seed:
+        rng = np.random.default_rng(seed)
+        a = rng.uniform(0.0, 0.5 * math.pi)
+        rel = cap[:, :2] - c0
+        cap[:, 0] = c0 + math.cos(a) * rel[:, 0] - math.sin(a) * rel[:, 1]
+        cap[:, 1] = c0 + math.sin(a) * rel[:, 0] + math.cos(a) * rel[:, 1]
+        cap[:, :2] += rng.uniform(-0.5, 0.5, 2) * dx
     ps = ParticleSet.from_arrays(cap, res.mass)
     ps.add(solid, res.mass, SOLID)
     dom = Domain([0, 0, -layers * dx - h], [Lx, Lx, top], [True, True, False])
@@ -393,8 +404,8 @@ def cap_angle(sim: Simulation, L: float) -> float:
 
 def measure_contact_angle(s_ff: float, s_sf: float, res: Resolution, volume_dx3: float = 2000.0,
                           theta_init: float | Sequence[float] = 100.0,
-                          t_settle: float = 0.4, t_avg: float = 0.03, mu: float = 0.05
-                          ) -> dict[str, Any]:
+                          t_settle: float = 0.4, t_avg: float = 0.03, mu: float = 0.05,
+                          seed: int = 0) -> dict[str, Any]:
     """Static (advancing) contact angle [deg] of a sessile drop (g = 0) on a flat particle wall.
 
     Contact lines on the particle wall show a wide hysteresis: a drop started
@@ -416,7 +427,7 @@ def measure_contact_angle(s_ff: float, s_sf: float, res: Resolution, volume_dx3:
     inits = [theta_init] if isinstance(theta_init, (int, float)) else list(theta_init)
     runs = []
     for th0 in inits:
-        sim, L = sessile_sim(s_ff, s_sf, res, volume_dx3, th0, mu=mu)
+        sim, L = sessile_sim(s_ff, s_sf, res, volume_dx3, th0, mu=mu, seed=seed)
         times: list[float] = []
 
         def measure(s: Simulation, L: float = L, times: list[float] = times) -> float:
@@ -444,6 +455,7 @@ def measure_contact_angle(s_ff: float, s_sf: float, res: Resolution, volume_dx3:
                                                   + (r["creep_deg_per_s"] * t_avg) ** 2
                                                   + r["fit_sys"] ** 2 for r in runs])))
     return {"s_ff": s_ff, "s_sf": s_sf, "ratio": s_sf / s_ff, "volume_dx3": volume_dx3,
+            "seed": seed,
             "theta": float(np.mean(th)), "theta_err": terr, "theta_spread": spread,
             "runs": runs, "t_settle": t_settle, "t_avg": t_avg, "mu": mu,
             "wall_s": time.perf_counter() - t0}

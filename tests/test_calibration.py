@@ -206,3 +206,23 @@ def test_cli_calibrate_writes_json(tmp_path, monkeypatch, capsys):
     data = json.loads(out.read_text())
     assert data["s_ff"] == 1.5e-5 and data["theta_measured"] == 65.5
     assert "s_ff = 1.5e-05 N" in capsys.readouterr().out
+
+
+def test_sessile_drop_seeds_change_the_registry_not_the_drop():
+    """seed > 0 turns and shifts the cap on the wall lattice: same particles, same height
+    above the wall, no particle closer than dx to a solid, another lateral registry."""
+    from scipy.spatial import cKDTree
+
+    res = cal.Resolution(threads=1)
+    caps = []
+    for seed in (0, 1, 2):
+        sim, _ = cal.sessile_sim(1.5e-5, 1.1e-5, res, 2000, 100.0, mu=0.05, seed=seed)
+        ps = sim.particles
+        f = ps.phase == 0
+        d, _ = cKDTree(ps.x[~f]).query(ps.x[f])
+        assert d.min() >= res.dx * (1 - 1e-9)
+        assert ps.x[f, 2].min() == pytest.approx(0.5 * res.dx)
+        caps.append(ps.x[f])
+    assert len(caps[0]) == len(caps[1]) == len(caps[2])
+    frac = [np.mod(c[:, 0] / res.dx, 1.0) for c in caps]
+    assert np.ptp(frac[0]) < 1e-9 and np.ptp(frac[1]) > 0.1   # seed 0: columns on the lattice
