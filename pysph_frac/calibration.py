@@ -632,6 +632,6 @@ def interpolate_ratio(points: Sequence[tuple[float, float]], theta: float) -> fl
 WATER_GLASS: dict[str, Any] = {
     "dx": 2e-4, "n_neighbours": 40.0, "c": 2.5,
     "s_ff": 1.50e-5, "s_sf": 1.116e-5,
-    "sigma": 0.0718, "sigma_err": 0.0010, "theta": 66.2, "theta_err": 2.5,
+    "sigma": 0.0718, "sigma_err": 0.0010, "theta": 64.6, "theta_err": 2.6,
     "ratios": (0.7, 0.8, 0.9),
 }
