@@ -129,14 +129,13 @@ def test_mean_field_relations():
 
 
 # -- sessile drops ---------------------------------------------------------------------------------
-# Measured (docs/calibration.md §4.3-4.5, s_ff = 1.5e-5 N, advancing angle from 100°).
+# Measured (docs/calibration.md §4.3-4.6, s_ff = 1.5e-5 N, advancing angle from 100°).
 # Present protocol (settle 0.4 s, reflect = "normal"): 0.7: 68.8° / 75.3° (V = 2000 / 4000),
-# 0.8: 57.3° / 61.9°; 0.744 (3000 cells): 64.6°.  Earlier protocol (0.15 s, full
-# bounce-back): 0.7: 68.5 / 77.5, 0.8: 59.6 / 63.6, 0.9: 51.5 / 56.1 (0.9 not rerun).
-# The larger drop stops higher; at 0.7 by 6.5° also when both have stopped (a
-# size-dependent pinning of the advancing contact line), so that case is a strict
-# xfail: it records the discrepancy and turns into a failure (XPASS) if the model stops
-# showing it.
+# 0.8: 57.3° / 61.9°, 0.9: 51.0° / 55.2°; 0.744 (3000 cells): 64.6°.  At 0.7 a third size
+# (8000 cells) gives 81.7° and a second registry of the 2000-cell drop 73.4°: the angle
+# grows with the drop (about +5° per doubling) and one drop scatters by a few degrees.
+# So at 0.7 the two sizes differ by 6.5°, a strict xfail: it records the discrepancy and
+# turns into a failure (XPASS) if the model stops showing it.
 @pytest.fixture(scope="module")
 def sessile_sweep():
     res = cal.Resolution(threads=2)
@@ -148,8 +147,8 @@ def sessile_sweep():
 @pytest.mark.slow
 @pytest.mark.parametrize("q", [
     pytest.param(0.7, marks=pytest.mark.xfail(
-        strict=True, reason="size-dependent advancing angle at s_sf/s_ff = 0.7: 68.8 vs 75.3 deg "
-        "(docs/calibration.md section 4.3)")),
+        strict=True, reason="size-dependent advancing angle at s_sf/s_ff = 0.7: 68.8 / 75.3 / "
+        "81.7 deg at 2000 / 4000 / 8000 cells (docs/calibration.md section 4.6)")),
     0.8, 0.9])
 def test_sessile_angle_size_independent(sessile_sweep, q):
     """The angles of a 2000- and a 4000-cell drop agree within 5 deg."""
