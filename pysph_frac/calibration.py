@@ -402,10 +402,31 @@ def cap_angle(sim: Simulation, L: float) -> float:
     return float(np.mean(cap_angle_fits(sim, L)))
 
 
+def _annealer(dv: float, t_anneal: float, seed: int) -> Any:
+    """Step callback: zero-mean Gaussian velocity kicks of rms dv (1 - t/t_anneal) [m/s]
+    per component on every fluid particle until t_anneal [s] (momentum unchanged)."""
+    if not (dv >= 0 and t_anneal > 0):
+        raise ValueError(f"anneal: need anneal_dv >= 0 m/s and t_anneal > 0 s, got {dv}, "
+                         f"{t_anneal}")
+    rng = np.random.default_rng([seed, 8191])
+
+    def kick(sim: Simulation) -> None:
+        a = dv * (1.0 - sim.time / t_anneal)
+        if a <= 0:
+            return
+        i = sim.fluid_idx
+        d = rng.normal(0.0, a, (len(i), 3))
+        d -= d.mean(axis=0)          # equal masses: zero net momentum
+        sim.particles.v[i] += d
+        sim.particles.vest[i] += d
+    return kick
+
+
 def measure_contact_angle(s_ff: float, s_sf: float, res: Resolution, volume_dx3: float = 2000.0,
                           theta_init: float | Sequence[float] = 100.0,
                           t_settle: float = 0.4, t_avg: float = 0.03, mu: float = 0.05,
-                          seed: int = 0) -> dict[str, Any]:
+                          seed: int = 0, anneal_dv: float = 0.0, t_anneal: float = 0.25
+                          ) -> dict[str, Any]:
     """Static (advancing) contact angle [deg] of a sessile drop (g = 0) on a flat particle wall.
 
     Contact lines on the particle wall show a wide hysteresis: a drop started
@@ -422,12 +443,21 @@ def measure_contact_angle(s_ff: float, s_sf: float, res: Resolution, volume_dx3:
     and ``theta_spread`` half their difference.  ``theta_err`` combines the time
     scatter, the spread, the creep still present (``creep_deg_per_s`` × t_avg) and
     the scatter of the fits with different wall cuts (``fit_sys``, :func:`cap_angle`).
+    ``seed`` sets the drop's registry with the wall lattice (:func:`sessile_sim`).
+
+    ``anneal_dv`` [m/s] > 0 anneals the drop (experimental, off by default): every step
+    until ``t_anneal`` [s] each fluid velocity gets a zero-mean Gaussian kick of rms
+    ``anneal_dv (1 - t/t_anneal)`` per component, so the solid-like packing can
+    rearrange while the drop spreads (docs/calibration.md §4.7: at s_sf/s_ff = 0.7 the
+    2000- and 4000-cell drops then agree within 2.7° instead of 6.5°).
     """
     t0 = time.perf_counter()
     inits = [theta_init] if isinstance(theta_init, (int, float)) else list(theta_init)
     runs = []
     for th0 in inits:
         sim, L = sessile_sim(s_ff, s_sf, res, volume_dx3, th0, mu=mu, seed=seed)
+        if anneal_dv > 0:
+            sim.add_callback(1, _annealer(anneal_dv, t_anneal, seed))
         times: list[float] = []
 
         def measure(s: Simulation, L: float = L, times: list[float] = times) -> float:
@@ -455,7 +485,7 @@ def measure_contact_angle(s_ff: float, s_sf: float, res: Resolution, volume_dx3:
                                                   + (r["creep_deg_per_s"] * t_avg) ** 2
                                                   + r["fit_sys"] ** 2 for r in runs])))
     return {"s_ff": s_ff, "s_sf": s_sf, "ratio": s_sf / s_ff, "volume_dx3": volume_dx3,
-            "seed": seed,
+            "seed": seed, "anneal_dv": anneal_dv, "t_anneal": t_anneal,
             "theta": float(np.mean(th)), "theta_err": terr, "theta_spread": spread,
             "runs": runs, "t_settle": t_settle, "t_avg": t_avg, "mu": mu,
             "wall_s": time.perf_counter() - t0}

@@ -225,3 +225,23 @@ def test_sessile_drop_seeds_change_the_registry_not_the_drop():
     assert len(caps[0]) == len(caps[1]) == len(caps[2])
     frac = [np.mod(c[:, 0] / res.dx, 1.0) for c in caps]
     assert np.ptp(frac[0]) < 1e-9 and np.ptp(frac[1]) > 0.1   # seed 0: columns on the lattice
+
+
+def test_annealer_kicks_keep_momentum_and_stop():
+    """The annealing kicks have the requested rms, no net momentum, and end at t_anneal."""
+    res = cal.Resolution(threads=1)
+    sim, _ = cal.sessile_sim(1.5e-5, 1.1e-5, res, 500, 100.0, mu=0.05)
+    sim.attach()
+    kick = cal._annealer(0.02, 1e-3, seed=3)
+    i = sim.fluid_idx
+    v0 = sim.particles.v[i].copy()
+    kick(sim)                                  # t = 0: full amplitude
+    d = sim.particles.v[i] - v0
+    assert np.allclose(d.sum(axis=0), 0.0, atol=1e-15)
+    assert np.std(d) == pytest.approx(0.02, rel=0.1)
+    sim.time = 1e-3                            # at t_anneal: nothing
+    v1 = sim.particles.v[i].copy()
+    kick(sim)
+    assert np.array_equal(sim.particles.v[i], v1)
+    with pytest.raises(ValueError, match="anneal"):
+        cal._annealer(0.01, 0.0, 0)
