@@ -124,9 +124,8 @@ class VerletNeighbours:
         if self._near_wall is None and self.fluid is not None:
             fl = self.fluid
             has = self._has_solid_nbr
-            sel = (np.flatnonzero(has) if has is not None else np.zeros(0, np.int64))
-            offs, nbrs, query = _core.select_rows(fl.offsets, fl.nbrs, fl.query,
-                                                  sel.astype(np.int64))
+            sel = np.flatnonzero(has) if has is not None else np.zeros(0, np.int64)
+            offs, nbrs, query = _core.select_rows(fl.offsets, fl.nbrs, fl.query, sel)
             self._near_wall = NeighbourList(offs, nbrs, query)
         return self._near_wall
 

@@ -802,16 +802,19 @@ def run_sweep(sw: Sweep, out: str | os.PathLike[str], threads: int | None = None
                 f"sigma_v = {front['v_std']:.3g} m/s ({front['n']} sections), "
                 f"{wall:.0f} s")
 
+    def outcome(fn: Callable[[], float]) -> float | BaseException:
+        """fn()'s wall time, or the exception that failed the case."""
+        try:
+            return fn()
+        except KeyboardInterrupt:
+            raise
+        except Exception as exc:
+            return exc
+
     if jobs == 1 or len(todo) <= 1:
         for i, c in todo:
             d = start(i, c)
-            try:
-                wall: float | BaseException = _timed_run(runner, c, d, threads)
-            except KeyboardInterrupt:
-                raise
-            except Exception as exc:
-                wall = exc
-            finish(i, c, d, wall)
+            finish(i, c, d, outcome(lambda c=c, d=d: _timed_run(runner, c, d, threads)))
     else:
         import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor
@@ -824,13 +827,7 @@ def run_sweep(sw: Sweep, out: str | os.PathLike[str], threads: int | None = None
             futs = [(i, c, d, ex.submit(_timed_run, runner, c, d, threads, level))
                     for i, c in todo for d in [start(i, c, f"queued ({jobs} at a time)")]]
             for i, c, d, f in futs:
-                try:
-                    wall = f.result()
-                except KeyboardInterrupt:
-                    raise
-                except Exception as exc:
-                    wall = exc
-                finish(i, c, d, wall)
+                finish(i, c, d, outcome(f.result))
     assemble_tables(sw, out)
     return status
 
