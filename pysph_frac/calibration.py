@@ -92,6 +92,21 @@ class Resolution:
         return self.rho0 * self.dx**3
 
 
+#: resolution [m] and fluid strength [N] at which the protocol times and the annealing kick
+#: were chosen (water, docs/calibration.md).  At another dx every protocol time is scaled by
+#: dx / REF_DX, so that a protocol takes the same number of steps (dt ∝ h/c ∝ dx) and a
+#: contact line moving at ~σ/μ crosses the same number of cells; the kick is scaled with the
+#: cohesion velocity sqrt(s_ff / (ρ0 dx²)).  At REF_DX the factors are exactly 1.
+REF_DX = 2e-4
+REF_S_FF = 1.5e-5
+REF_RHO0 = 1000.0
+
+
+def protocol_time(t: float, res: Resolution) -> float:
+    """A protocol time [s] chosen at REF_DX, scaled to the resolution ``res``."""
+    return t * (res.dx / REF_DX)
+
+
 def mean_field_s_ff(sigma: float, res: Resolution) -> float:
     """s_ff [N] from σ = λ s_ff n0² for the 2019 force shape (physics.md §5)."""
     lam = PairwiseForce2019(s_ff=1.0).lambda_coefficient(res.h)
@@ -200,8 +215,8 @@ def zero_pressure_spacing(s_ff: float, res: Resolution, rtol: float = 1e-5) -> f
 
 
 def measure_slab_sigma(s_ff: float, res: Resolution, thickness: int = 16, width: int = 10,
-                       seeds: Sequence[int] = (1, 2, 3), t_settle: float = 0.06,
-                       t_avg: float = 0.02, perturb: float = 0.1,
+                       seeds: Sequence[int] = (1, 2, 3), t_settle: float | None = None,
+                       t_avg: float | None = None, perturb: float = 0.1,
                        spacing: float | None = None) -> dict[str, Any]:
     """σ [N/m] of a periodic planar film (Kirkwood-Buff), mean ± standard error over seeds.
 
@@ -213,7 +228,8 @@ def measure_slab_sigma(s_ff: float, res: Resolution, thickness: int = 16, width:
     isotropic; each seed jitters the lattice by ±``perturb`` spacings.  (On the
     Δx lattice the film can only contract along its normal and keeps an
     interior p_T − p_N of ±10-25 Pa, which moves the KB σ by up to a factor 3.)
-    After ``t_settle`` the KB σ is averaged over ``t_avg``.  Returned: ``sigma``,
+    After ``t_settle`` [s] (default 0.06 s × dx/REF_DX) the KB σ is averaged over
+    ``t_avg`` [s] (default 0.02 s × dx/REF_DX).  Returned: ``sigma``,
     ``sigma_err`` (standard error over seeds),
     per-seed values, ``p_aniso`` = p_T − p_N of the interior [Pa] (≈ 0 when the
     interior is stress-free; ½ p_aniso × thickness, returned as ``aniso_bias``,
@@ -221,6 +237,8 @@ def measure_slab_sigma(s_ff: float, res: Resolution, thickness: int = 16, width:
     spacing a and the wall time.
     """
     t0 = time.perf_counter()
+    t_settle = protocol_time(0.06, res) if t_settle is None else t_settle
+    t_avg = protocol_time(0.02, res) if t_avg is None else t_avg
     a = zero_pressure_spacing(s_ff, res) if spacing is None else spacing
     rho_bulk = res.mass / a**3
     per_seed = []
@@ -402,6 +420,12 @@ def cap_angle(sim: Simulation, L: float) -> float:
     return float(np.mean(cap_angle_fits(sim, L)))
 
 
+#: default annealing of the sessile drops (measure_contact_angle): rms velocity kick [m/s]
+#: per component at t = 0, falling linearly to zero at T_ANNEAL [s] (docs/calibration.md §4.7)
+ANNEAL_DV = 0.03
+T_ANNEAL = 0.25
+
+
 def _annealer(dv: float, t_anneal: float, seed: int) -> Any:
     """Step callback: zero-mean Gaussian velocity kicks of rms dv (1 - t/t_anneal) [m/s]
     per component on every fluid particle until t_anneal [s] (momentum unchanged)."""
@@ -424,33 +448,48 @@ def _annealer(dv: float, t_anneal: float, seed: int) -> Any:
 
 def measure_contact_angle(s_ff: float, s_sf: float, res: Resolution, volume_dx3: float = 2000.0,
                           theta_init: float | Sequence[float] = 100.0,
-                          t_settle: float = 0.4, t_avg: float = 0.03, mu: float = 0.05,
-                          seed: int = 0, anneal_dv: float = 0.0, t_anneal: float = 0.25
-                          ) -> dict[str, Any]:
+                          t_settle: float | None = None, t_avg: float | None = None,
+                          mu: float = 0.05, seed: int = 0, anneal_dv: float | None = None,
+                          t_anneal: float | None = None) -> dict[str, Any]:
     """Static (advancing) contact angle [deg] of a sessile drop (g = 0) on a flat particle wall.
 
-    Contact lines on the particle wall show a wide hysteresis: a drop started
-    *below* its angle hardly recedes (at s_sf/s_ff = 0.8 a 35° cap stays at 34°
-    while a 100° cap spreads to 61°, docs/calibration.md).  The calibrated angle
-    is therefore the *advancing* static angle, the one that matters for an
-    infiltration front: the drop starts as a lattice cap at ``theta_init``
+    Contact lines on the particle wall show a wide hysteresis: without annealing a
+    drop started *below* its angle hardly recedes (at s_sf/s_ff = 0.8 a 35° cap stays
+    at 34° while a 100° cap spreads to 61°, docs/calibration.md).  The drop therefore
+    advances to its angle: it starts as a lattice cap at ``theta_init``
     (default 100°, above the angles calibrated) and spreads with viscosity
     ``mu`` [Pa s] (lower than the film/drop settling viscosity, since the contact
-    line moves at a speed ∝ σ/μ) until ``t_settle`` (0.4 s: at 0.15 s the drops
-    still spread by ~30 °/s, at 0.4 s they have stopped, docs/calibration.md §4.5);
-    θ (:func:`cap_angle`) is then averaged over ``t_avg``.  Several starts may be
+    line moves at a speed ∝ σ/μ) until ``t_settle`` [s] (default 0.4 s × dx/REF_DX: at
+    0.15 s the drops still spread by ~30 °/s, at 0.4 s they have stopped,
+    docs/calibration.md §4.5); θ (:func:`cap_angle`) is then averaged over ``t_avg``
+    [s] (default 0.03 s × dx/REF_DX).  Several starts may be
     given (e.g. (100, 35) to bracket the hysteresis); ``theta`` is then their mean
     and ``theta_spread`` half their difference.  ``theta_err`` combines the time
     scatter, the spread, the creep still present (``creep_deg_per_s`` × t_avg) and
     the scatter of the fits with different wall cuts (``fit_sys``, :func:`cap_angle`).
     ``seed`` sets the drop's registry with the wall lattice (:func:`sessile_sim`).
 
-    ``anneal_dv`` [m/s] > 0 anneals the drop (experimental, off by default): every step
-    until ``t_anneal`` [s] each fluid velocity gets a zero-mean Gaussian kick of rms
-    ``anneal_dv (1 - t/t_anneal)`` per component, so the solid-like packing can
-    rearrange while the drop spreads (docs/calibration.md §4.7: at s_sf/s_ff = 0.7 the
-    2000- and 4000-cell drops then agree within 2.7° instead of 6.5°).
+    The drop is annealed: every step until ``t_anneal`` [s] (default 0.25 s ×
+    dx/REF_DX) each fluid velocity gets a zero-mean Gaussian kick of rms
+    ``anneal_dv (1 - t/t_anneal)`` [m/s] per component (default ``anneal_dv`` =
+    ANNEAL_DV = 0.03 m/s × sqrt(s_ff/REF_S_FF × ρ0/REF_RHO0) × REF_DX/dx, i.e. 0.049 of
+    the cohesion velocity sqrt(s_ff/(ρ0 dx²)); ``anneal_dv=0`` switches it off), so the
+    solid-like packing can rearrange while the drop spreads; θ is measured after the
+    kicks have ended (``t_anneal`` < ``t_settle``).  Without it (``anneal_dv=0``) the
+    drops stop 7-11° higher and the angle grows by about 5° per doubling of the drop
+    volume; annealed, the 2000- and 4000-cell drops agree within 3° at s_sf/s_ff =
+    0.7, 0.8, 0.9 (docs/calibration.md §4.7-4.8).
     """
+    t_settle = protocol_time(0.4, res) if t_settle is None else t_settle
+    t_avg = protocol_time(0.03, res) if t_avg is None else t_avg
+    t_anneal = protocol_time(T_ANNEAL, res) if t_anneal is None else t_anneal
+    if anneal_dv is None:
+        anneal_dv = ANNEAL_DV * math.sqrt(s_ff / REF_S_FF * REF_RHO0 / res.rho0) * (
+            REF_DX / res.dx)
+    if anneal_dv > 0 and not 0.0 < t_anneal < t_settle:
+        raise ValueError(f"measure_contact_angle: t_anneal must be in (0, t_settle = "
+                         f"{t_settle}) s so that the drop is measured after the kicks, "
+                         f"got {t_anneal}")
     t0 = time.perf_counter()
     inits = [theta_init] if isinstance(theta_init, (int, float)) else list(theta_init)
     runs = []
@@ -567,9 +606,9 @@ def calibrate(sigma: float = 0.0728, theta: float = 65.0, res: Resolution | None
        returned is the secant interpolate through the two measurements that
        bracket (or are nearest to) the target, not merely the last one measured.
     2. Optional Laplace check on free drops of the given radii (Δx).
-    3. s_sf: θ on sessile drops (:func:`measure_contact_angle`) for
-       s_sf/s_ff in ``ratios``; cos θ is fitted linearly in the ratio and solved
-       for the target; ``verify`` measures θ again with that ratio.
+    3. s_sf: θ on annealed sessile drops (:func:`measure_contact_angle`, options in
+       ``contact_kw``) for s_sf/s_ff in ``ratios``; cos θ is fitted linearly in the
+       ratio and solved for the target; ``verify`` measures θ again with that ratio.
     """
     t0 = time.perf_counter()
     res = res or Resolution()
@@ -658,10 +697,20 @@ def interpolate_ratio(points: Sequence[tuple[float, float]], theta: float) -> fl
 
 #: Calibrated water-on-glass parameters at dx = 2e-4 m, N = 40 (h = 3.42 dx),
 #: c = 2.5 m/s, rho0 = 1000 kg/m^3 (docs/calibration.md): s_ff [N], s_sf [N] and the
-#: measured sigma [N/m] and theta [deg] with their standard errors.
+#: measured sigma [N/m] and theta [deg] (annealed protocol, fresh 3000-cell drop) with
+#: their uncertainties.
 WATER_GLASS: dict[str, Any] = {
     "dx": 2e-4, "n_neighbours": 40.0, "c": 2.5,
-    "s_ff": 1.50e-5, "s_sf": 1.116e-5,
-    "sigma": 0.0718, "sigma_err": 0.0010, "theta": 64.6, "theta_err": 2.6,
+    "s_ff": 1.50e-5, "s_sf": 1.011e-5,
+    "sigma": 0.0718, "sigma_err": 0.0010, "theta": 65.1, "theta_err": 2.8,
     "ratios": (0.7, 0.8, 0.9),
+}
+
+#: The same at dx = 4e-4 m (the reduced fracture scenes), from one run of
+#: :func:`calibrate` (docs/calibration.md §7).
+WATER_GLASS_COARSE: dict[str, Any] = {
+    "dx": 4e-4, "n_neighbours": 40.0, "c": 2.5,
+    "s_ff": 2.73e-5, "s_sf": 1.885e-5,
+    "sigma": 0.0726, "sigma_err": 0.0010, "theta": 64.7, "theta_err": 0.6,
+    "ratios": (0.6, 0.7, 0.8),
 }

@@ -108,6 +108,13 @@ def _parser() -> argparse.ArgumentParser:
                    help="also check Laplace's law on free drops of these radii in dx")
     k.add_argument("--no-verify", action="store_true", dest="no_verify",
                    help="skip the verification run at the calibrated s_sf")
+    k.add_argument("--anneal-dv", type=float, default=None, dest="anneal_dv", metavar="M/S",
+                   help="rms velocity kick annealing the sessile drops (default 0.03 for "
+                   "water at dx = 2e-4, scaled with sqrt(s_ff)/dx; 0: no annealing, "
+                   "docs/calibration.md 4.7)")
+    k.add_argument("--t-anneal", type=float, default=None, dest="t_anneal", metavar="S",
+                   help="the kicks fall to zero at this time (default 0.25 s x dx/2e-4, "
+                   "--quick 0.06 s x dx/2e-4)")
     k.add_argument("--quick", action="store_true",
                    help="one seed per film, shorter runs (a rough answer in minutes)")
     k.add_argument("--threads", type=int, default=None, metavar="N",
@@ -439,6 +446,13 @@ def _calibrate(args: argparse.Namespace) -> int:
             raise _InputError(f"--theta: must be in (0, 180) deg, got {args.theta}")
         if args.threads is not None and args.threads < 1 and args.threads != -1:
             raise _InputError(f"--threads: must be >= 1 or -1, got {args.threads}")
+        if args.anneal_dv is not None and not (args.anneal_dv >= 0
+                                               and math.isfinite(args.anneal_dv)):
+            raise _InputError(f"--anneal-dv: must be >= 0 m/s, got {args.anneal_dv}")
+        t_settle = (0.1 if args.quick else 0.4) * args.dx / cal.REF_DX
+        if args.t_anneal is not None and not 0.0 < args.t_anneal < t_settle:
+            raise _InputError(f"--t-anneal: must be in (0, {t_settle}) s (the settling "
+                              f"time), got {args.t_anneal}")
         if args.out:
             Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     except _InputError as exc:
@@ -451,10 +465,18 @@ def _calibrate(args: argparse.Namespace) -> int:
                          threads=args.threads)
     kw: dict[str, Any] = {}
     if args.quick:
-        kw = {"film_kw": {"seeds": (1,), "t_settle": 0.04, "t_avg": 0.01},
-              "contact_kw": {"t_settle": 0.1, "t_avg": 0.01},
+        def t(x: float) -> float:
+            return cal.protocol_time(x, res)
+
+        kw = {"film_kw": {"seeds": (1,), "t_settle": t(0.04), "t_avg": t(0.01)},
+              "contact_kw": {"t_settle": t(0.1), "t_avg": t(0.01), "t_anneal": t(0.06)},
               "drop_kw": {"seeds": (1,), "t_settle": 0.03, "t_avg": 0.01},
               "max_iter": 3, "sigma_rtol": 0.1}
+    contact = kw.setdefault("contact_kw", {})
+    if args.anneal_dv is not None:
+        contact["anneal_dv"] = args.anneal_dv
+    if args.t_anneal is not None:
+        contact["t_anneal"] = args.t_anneal
     with _logging(args.log_level):
         try:
             out = cal.calibrate(args.sigma, args.theta, res, ratios=ratios,
@@ -467,7 +489,10 @@ def _calibrate(args: argparse.Namespace) -> int:
             return EXIT_FAIL
     print(out.summary())
     if args.out:
-        Path(args.out).write_text(out.to_json() + "\n", encoding="utf-8")
+        from .io.atomic import atomic_write
+
+        with atomic_write(args.out) as f:
+            f.write(out.to_json() + "\n")
         print(f"result: {args.out}")
     return EXIT_OK
 

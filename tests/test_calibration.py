@@ -3,10 +3,9 @@
 Physical answers (docs/calibration.md has the measurements behind every number):
 
 * fitter: on synthetic lattice caps it returns the construction angle within 3°;
-* sessile drops (slow): for three ratios s_sf/s_ff the angles of two drop sizes agree
-  within 5° (not at 0.7: a strict xfail, see below), θ falls monotonically with the
-  ratio, and a fresh run with the calibrated water-on-glass parameters reproduces the
-  requested 65° within 5° (measured 64.6°, settle 0.4 s, reflect = "normal").
+* sessile drops (slow, annealed protocol): for three ratios s_sf/s_ff the angles of two
+  drop sizes agree within 5°, θ falls monotonically with the ratio, and a fresh run with
+  the calibrated water-on-glass parameters reproduces the requested 65° within 5°.
 """
 
 from __future__ import annotations
@@ -129,45 +128,58 @@ def test_mean_field_relations():
 
 
 # -- sessile drops ---------------------------------------------------------------------------------
-# Measured (docs/calibration.md §4.3-4.6, s_ff = 1.5e-5 N, advancing angle from 100°).
-# Present protocol (settle 0.4 s, reflect = "normal"): 0.7: 68.8° / 75.3° (V = 2000 / 4000),
-# 0.8: 57.3° / 61.9°, 0.9: 51.0° / 55.2°; 0.744 (3000 cells): 64.6°.  At 0.7 a third size
-# (8000 cells) gives 81.7° and a second registry of the 2000-cell drop 73.4°: the angle
-# grows with the drop (about +5° per doubling) and one drop scatters by a few degrees.
-# So at 0.7 the two sizes differ by 6.5°, a strict xfail: it records the discrepancy and
-# turns into a failure (XPASS) if the model stops showing it.
+# Annealed protocol (measure_contact_angle defaults: settle 0.4 s, kicks of 0.03 m/s falling to
+# zero at 0.25 s; docs/calibration.md §4.7-4.8), s_ff = 1.5e-5 N, advancing from 100°.
+# Measured by these tests (fourth session, 87 min on 2 shared cores): 0.7: 63.2° / 64.7°
+# (V = 2000 / 4000), 0.8: 51.0° / 53.2°, 0.9: 41.7° / 44.5°; verification 65.1 ± 2.8°.
+# Without annealing the drops stop 7-11° higher and the angle grows by about 5° per
+# doubling of the volume (6.5° apart at 0.7).
+VERIFY = "verify"
+
+
 @pytest.fixture(scope="module")
-def sessile_sweep():
-    res = cal.Resolution(threads=2)
-    return {q: (cal.measure_contact_angle(S_FF, q * S_FF, res, volume_dx3=2000.0),
-                cal.measure_contact_angle(S_FF, q * S_FF, res, volume_dx3=4000.0))
-            for q in cal.WATER_GLASS["ratios"]}
+def sessile_drops():
+    """The six sweep drops (three ratios, 2000 and 4000 cells) and the verification drop
+    (3000 cells, calibrated s_sf), two at a time in spawned processes with one thread each:
+    about 55 min on 2 cores.  The core is bitwise independent of the thread count, so this
+    gives the same angles as a serial run."""
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    res = cal.Resolution(threads=1)
+    ratios = cal.WATER_GLASS["ratios"]
+    jobs = {(q, 4000.0): (q * S_FF, 4000.0) for q in ratios}      # longest first
+    jobs[VERIFY] = (S_SF, 3000.0)
+    jobs.update({(q, 2000.0): (q * S_FF, 2000.0) for q in ratios})
+    with ProcessPoolExecutor(max_workers=2, mp_context=mp.get_context("spawn")) as ex:
+        futs = {k: ex.submit(cal.measure_contact_angle, S_FF, s_sf, res, volume_dx3=v)
+                for k, (s_sf, v) in jobs.items()}
+        out = {k: f.result() for k, f in futs.items()}
+    for k, m in out.items():
+        print(f"sessile drop {k}: theta = {m['theta']:.2f} +- {m['theta_err']:.2f} deg "
+              f"({m['wall_s']:.0f} s)")
+    return out
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("q", [
-    pytest.param(0.7, marks=pytest.mark.xfail(
-        strict=True, reason="size-dependent advancing angle at s_sf/s_ff = 0.7: 68.8 / 75.3 / "
-        "81.7 deg at 2000 / 4000 / 8000 cells (docs/calibration.md section 4.6)")),
-    0.8, 0.9])
-def test_sessile_angle_size_independent(sessile_sweep, q):
+@pytest.mark.parametrize("q", cal.WATER_GLASS["ratios"])
+def test_sessile_angle_size_independent(sessile_drops, q):
     """The angles of a 2000- and a 4000-cell drop agree within 5 deg."""
-    small, large = sessile_sweep[q]
+    small, large = sessile_drops[q, 2000.0], sessile_drops[q, 4000.0]
     assert abs(small["theta"] - large["theta"]) < 5.0, (q, small["theta"], large["theta"])
 
 
 @pytest.mark.slow
-def test_sessile_angle_falls_with_ratio(sessile_sweep):
-    for size in (0, 1):
-        th = [sessile_sweep[q][size]["theta"] for q in sorted(sessile_sweep)]
-        assert all(a > b for a, b in zip(th, th[1:], strict=False)), th
+def test_sessile_angle_falls_with_ratio(sessile_drops):
+    for v in (2000.0, 4000.0):
+        th = [sessile_drops[q, v]["theta"] for q in cal.WATER_GLASS["ratios"]]
+        assert all(a > b for a, b in zip(th, th[1:], strict=False)), (v, th)
 
 
 @pytest.mark.slow
-def test_calibrated_parameters_reproduce_65_degrees():
+def test_calibrated_parameters_reproduce_65_degrees(sessile_drops):
     """A fresh drop of a size not used in the sweep, with the calibrated s_ff and s_sf."""
-    res = cal.Resolution(threads=2)
-    m = cal.measure_contact_angle(S_FF, S_SF, res, volume_dx3=3000.0)
+    m = sessile_drops[VERIFY]
     assert abs(m["theta"] - 65.0) < 5.0, m
 
 
@@ -245,3 +257,14 @@ def test_annealer_kicks_keep_momentum_and_stop():
     assert np.array_equal(sim.particles.v[i], v1)
     with pytest.raises(ValueError, match="anneal"):
         cal._annealer(0.01, 0.0, 0)
+
+
+def test_protocol_scales_with_resolution():
+    """Protocol times scale with dx (same number of steps) and are exactly the measured
+    protocol at the reference resolution; a kick that outlasts the settling is refused."""
+    ref, coarse = cal.Resolution(), cal.Resolution(dx=4e-4)
+    assert cal.protocol_time(0.4, ref) == 0.4 and cal.protocol_time(0.25, ref) == 0.25
+    assert cal.protocol_time(0.4, coarse) == pytest.approx(0.8, rel=1e-12)
+    with pytest.raises(ValueError, match="t_anneal"):
+        cal.measure_contact_angle(S_FF, S_SF, ref, volume_dx3=500.0, t_settle=0.1,
+                                  t_anneal=0.2)
