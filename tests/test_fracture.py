@@ -38,7 +38,7 @@ def _tiny(Q=4e-6, rough=False, t_end=4e-3, mode="push"):
                      "rough_D": 4e-3 if rough else 0.0},
         "injection": {"Q": Q, "mode": mode},
         "eos": {"c": 2.5},
-        "force": {"model": "shigorina2019", "s_ff": 2.0e-5, "s_sf": 1.49e-5},
+        "force": {"model": "shigorina2019", "s_ff": 2.73e-5, "s_sf": 1.885e-5},
         "wall": {"model": "proximity_ratio"},
     }
     return scene_from_dict(d)
@@ -151,8 +151,8 @@ def test_front_outruns_the_flux_below_critical(low_flux_case):
 
 @pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason=(
-    "not reproduced (docs/fracture_study.md): below Q_crit the injected sheet falls as a "
-    "flat front, sigma_v = 4e-4 m/s at q = 0.016 K_s (the stable case: 2e-3 m/s)"))
+    "not reproduced (docs/fracture_study.md): below Q_crit the inlet's start-up sheet falls "
+    "as a flat front, sigma_v = 2e-4 m/s at q = 0.016 K_s (the stable case: 5e-3 m/s)"))
 def test_front_fingers_below_critical(low_flux_case):
     """Below Q_crit the front is unstable: sigma_v well above the stable case's noise floor
     (taken as 2 % of v; the stable case measures 0.2 %)."""
