@@ -253,6 +253,11 @@ _INJECTION = (
     Param("mode", "", "'push': the zone holds only particles slower than q (the inlet never"
           " pulls); 'piston': the zone moves rigidly at q", default="push", kind="str",
           choices=("push", "piston")),
+    Param("feed", "", "'layers': a whole lattice layer every dx/q; 'random': single "
+          "particles at random free cells at the mean rate (continuous, uncorrelated across "
+          "the width)", default="layers", kind="str", choices=("layers", "random")),
+    Param("prefill", "", "fill the inlet buffer with fluid at t = 0 (false: start empty)",
+          default=True, kind="bool"),
     Param("outlet_slack", "m", "particles past the outlet plane are removed at the next "
           "neighbour-list rebuild, or at once when one is this far past it (0: always at "
           "once); None: h", default=None, low=0.0, allow_none=True),
@@ -262,6 +267,9 @@ _ANALYSIS = (
           low_open=True),
     Param("n_sections", "", "longitudinal sections across the width", default=20, kind="int",
           low=1),
+    Param("front_min_neighbours", "", "a fluid particle counts for the front only with at "
+          "least this many fluid neighbours within h (0: every particle; e.g. 10 ignores "
+          "isolated particles and small clusters)", default=0, kind="int", low=0),
 )
 
 #: component sections: registry kind, default model
@@ -490,7 +498,9 @@ class Scene:
             an, spec = self.config["analysis"], self.fracture["spec"]
             reps.append(FrontTracker(out, every_time=an["front_every"],
                                      n_sections=an["n_sections"], width_axis=0, flow_axis=2,
-                                     x0=0.0, width=spec.width, z_inlet=0.0, flow_sign=-1))
+                                     x0=0.0, width=spec.width, z_inlet=0.0, flow_sign=-1,
+                                     min_neighbours=an["front_min_neighbours"],
+                                     radius=sim.h))
         if progress:
             reps.append(ProgressReporter(log_every_s=self.config["run"]["log_every"]))
         for r in reps:
@@ -746,7 +756,8 @@ def _fracture(cfg: dict[str, Any], dx: float, h: float, errors: list[str]
                                           inj["jitter"], inj["seed"], inj["piston"],
                                           inj["mode"],
                                           h if inj["outlet_slack"] is None
-                                          else inj["outlet_slack"])
+                                          else inj["outlet_slack"],
+                                          inj["feed"], inj["prefill"])
         out["inlet"], out["outlet"] = inlet, outlet
         blocks.append(_Block("fluid", 0, {"shape": "inlet_piston",
                                           "velocity": tuple(inlet.velocity.tolist())},

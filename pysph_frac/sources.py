@@ -42,7 +42,16 @@ class ConstantFluxInlet:
         no instability could ever pick a wavelength; the jitter is the seed noise.
         It is drawn from a generator keyed by (seed, layer index): a restarted run
         inserts identical particles without storing generator state.
-    seed : seed of the jitter.
+    seed : seed of the jitter (and of the cells chosen by the "random" feed).
+    feed : "layers" (default) inserts a whole lattice layer of all cells every dx/q.
+        "random" inserts single particles at randomly chosen free cells of the insertion
+        plane (no fluid particle within 0.9 dx there), as soon as the injected volume
+        falls behind Q t by a particle: the feed is then continuous in time and
+        uncorrelated across the width (at low flux a layer feed releases full-width
+        lattice sheets, docs/fracture_study.md).  If no cell is free the insertion waits,
+        and catches up when cells free.
+    prefill : fill the piston zone with lattice layers at t = 0 (default True); False
+        starts with an empty inlet, so that all the fluid in the fracture was injected.
     mode : "push" (default) holds a piston-zone particle at the inlet velocity only
         while it moves slower than q along the flow: the inlet pushes but never
         pulls, like a supply at atmospheric pressure, so fluid below may fall
@@ -56,7 +65,8 @@ class ConstantFluxInlet:
     def __init__(self, Q: float, cells: np.ndarray, cross_axes: tuple[int, int],
                  flow_axis: int, top: float, release: float, dx: float, mass: float,
                  flow_sign: int = -1, rho0: float = 1000.0, jitter: float = 0.1,
-                 seed: int = 0, mode: str = "push") -> None:
+                 seed: int = 0, mode: str = "push", feed: str = "layers",
+                 prefill: bool = True) -> None:
         if not Q > 0:
             raise ValueError(f"injection.Q: must be > 0 m^3/s, got {Q}")
         self.Q = float(Q)
@@ -79,7 +89,12 @@ class ConstantFluxInlet:
         if mode not in ("push", "piston"):
             raise ValueError(f"injection.mode: must be 'push' or 'piston', got {mode!r}")
         self.mode = mode
+        if feed not in ("layers", "random"):
+            raise ValueError(f"injection.feed: must be 'layers' or 'random', got {feed!r}")
+        self.feed = feed
+        self.prefill = bool(prefill)
         self.n_layers = 0          # layers inserted so far (beyond the initial piston)
+        self.n_inserted = 0        # particles inserted so far by the "random" feed
 
     @property
     def velocity(self) -> np.ndarray:
@@ -88,7 +103,10 @@ class ConstantFluxInlet:
         return v
 
     def initial_particles(self) -> np.ndarray:
-        """Lattice layers filling the piston zone at t = 0 (top layer at ``top``)."""
+        """Lattice layers filling the piston zone at t = 0 (top layer at ``top``); none
+        without ``prefill``."""
+        if not self.prefill:
+            return np.empty((0, 3))
         n = int(math.floor(abs(self.top - self.release) / self.dx + 1e-9))
         return np.concatenate([self._layer(self.top + self.flow_sign * k * self.dx, -k)
                                for k in range(max(n, 1))])
@@ -106,6 +124,8 @@ class ConstantFluxInlet:
 
     def injected_volume(self) -> float:
         """Volume inserted after t = 0 [m^3] (lattice cells x dx^3)."""
+        if self.feed == "random":
+            return self.n_inserted * self.dx**3
         return self.n_layers * len(self.cells) * self.dx**3
 
     def in_piston(self, sim: Any) -> np.ndarray:
@@ -126,6 +146,9 @@ class ConstantFluxInlet:
         ps.v[pis] = v
         ps.vest[pis] = v
         ps.a[pis] = 0.0
+        if self.feed == "random":
+            self._insert_random(sim, v)
+            return
         due = int(math.floor(self.q_cells * sim.time / self.dx + 1e-9))
         if due > self.n_layers:
             new = []
@@ -138,11 +161,48 @@ class ConstantFluxInlet:
             self.n_layers = due
             sim.particles_changed()
 
+    def _insert_random(self, sim: Any, v: np.ndarray) -> None:
+        """The "random" feed: single particles at free cells until Q t is matched."""
+        due = int(math.floor(self.Q * sim.time / self.dx**3 + 1e-9)) - self.n_inserted
+        if due <= 0:
+            return
+        ps = sim.particles
+        ax = list(self.cross_axes)
+        near = (ps.phase == FLUID) & (np.abs(ps.x[:, self.flow_axis] - self.top) < self.dx)
+        free = np.ones(len(self.cells), dtype=bool)
+        if near.any():
+            # a cell is taken by any particle within 0.9 dx of it (minimum image across
+            # periodic axes); the plane holds few particles, so a dense check is cheap
+            cell3 = np.zeros((len(self.cells), 3))
+            cell3[:, ax] = self.cells
+            xn = ps.x[near].copy()
+            xn[:, self.flow_axis] = 0.0
+            for j0 in range(0, len(xn), 256):
+                d = sim.domain.minimum_image(cell3[:, None, :] - xn[None, j0:j0 + 256, :])
+                free &= ((d**2).sum(axis=-1) > (0.9 * self.dx) ** 2).all(axis=1)
+        idx = np.flatnonzero(free)
+        k = min(due, len(idx))
+        if k == 0:
+            return
+        # keyed by the count so far: a restart draws the same cells
+        rng = np.random.default_rng([self.seed, self.n_inserted, 2**30])
+        pick = rng.choice(idx, size=k, replace=False)
+        x = np.empty((k, 3))
+        x[:, ax[0]] = self.cells[pick, 0]
+        x[:, ax[1]] = self.cells[pick, 1]
+        x[:, self.flow_axis] = self.top
+        if self.jitter > 0:
+            x[:, ax] += rng.uniform(-self.jitter, self.jitter, (k, 2)) * self.dx
+        ps.add(x, self.mass, FLUID, v, self.rho0)
+        self.n_inserted += k
+        sim.particles_changed()
+
     def state(self) -> dict[str, Any]:
-        return {"n_layers": self.n_layers}
+        return {"n_layers": self.n_layers, "n_inserted": self.n_inserted}
 
     def restore(self, st: dict[str, Any]) -> None:
         self.n_layers = int(st.get("n_layers", self.n_layers))
+        self.n_inserted = int(st.get("n_inserted", self.n_inserted))
 
 
 class Outlet:

@@ -28,7 +28,7 @@ def test_paper_critical_flux():
     assert tilted["Q_crit"] == pytest.approx(0.5 * hy["Q_crit"], rel=1e-12)
 
 
-def _tiny(Q=4e-6, rough=False, t_end=4e-3, mode="push"):
+def _tiny(Q=4e-6, rough=False, t_end=4e-3, mode="push", feed="layers", prefill=True):
     d = {
         "run": {"name": "tiny", "t_end": t_end},
         "output": {"vtu_every": 0.0},
@@ -36,7 +36,7 @@ def _tiny(Q=4e-6, rough=False, t_end=4e-3, mode="push"):
         "fracture": {"width": 4.8e-3, "length": 6e-3, "aperture": 2e-3,
                      "roughness": "self_affine" if rough else "smooth",
                      "rough_D": 4e-3 if rough else 0.0},
-        "injection": {"Q": Q, "mode": mode},
+        "injection": {"Q": Q, "mode": mode, "feed": feed, "prefill": prefill},
         "eos": {"c": 2.5},
         "force": {"model": "shigorina2019", "s_ff": 2.73e-5, "s_sf": 1.885e-5},
         "wall": {"model": "proximity_ratio"},
@@ -44,10 +44,11 @@ def _tiny(Q=4e-6, rough=False, t_end=4e-3, mode="push"):
     return scene_from_dict(d)
 
 
-@pytest.mark.parametrize("rough", [False, True])
-def test_injected_mass_is_rho0_Q_t(rough):
+@pytest.mark.parametrize("rough,feed", [(False, "layers"), (True, "layers"),
+                                        (False, "random"), (True, "random")])
+def test_injected_mass_is_rho0_Q_t(rough, feed):
     """Mass in (present + removed - initial piston) equals rho0 Q t within one layer."""
-    sc = _tiny(rough=rough)
+    sc = _tiny(rough=rough, feed=feed, prefill=feed == "layers")
     sim = sc.make_simulation(threads=1)
     inlet = next(s for s in sim.sources if type(s).__name__ == "ConstantFluxInlet")
     outlet = next(s for s in sim.sources if type(s).__name__ == "Outlet")
@@ -59,8 +60,49 @@ def test_injected_mass_is_rho0_Q_t(rough):
     layer = len(inlet.cells) * 1000.0 * 4e-4**3
     expected = 1000.0 * sc.config["injection"]["Q"] * sim.time
     assert abs(injected - expected) <= layer * (1 + 1e-9)
-    assert inlet.n_layers >= 3
+    assert inlet.injected_volume() * 1000.0 == pytest.approx(injected, rel=1e-12)
+    if feed == "layers":
+        assert inlet.n_layers >= 3
+    else:
+        assert m0 == 0.0 and inlet.n_inserted >= 3 * len(inlet.cells)
+        # continuous: behind Q t by less than one particle (cells free up fast enough here)
+        assert expected - injected < 1000.0 * 4e-4**3 * (1 + 1e-9)
     assert sim.particles.n_solid == n_solid  # walls untouched
+
+
+def test_random_feed_spacing_and_restart():
+    """The random feed never puts a particle within 0.7 dx of another fluid particle, uses
+    cells all across the width, and a restart from a saved state continues bitwise."""
+    from scipy.spatial import cKDTree
+
+    sc = _tiny(Q=4e-6, t_end=3e-3, feed="random", prefill=False)
+    sim = sc.make_simulation(threads=1)
+    sim.attach()
+    inlet = next(s for s in sim.sources if type(s).__name__ == "ConstantFluxInlet")
+    seen_x = []
+    L = sim.domain.length
+    while sim.time < 1.5e-3:
+        id_before = int(sim.particles.id.max())
+        sim.run(n_steps=1)
+        ps = sim.particles
+        fl = np.flatnonzero(ps.phase == FLUID)
+        new = fl[ps.id[fl] > id_before]          # inserted this step (ids only grow)
+        if len(new) and len(fl) > len(new):
+            old = np.setdiff1d(fl, new)
+            box = np.where(sim.domain.periodic, L, 1e3)
+            tree = cKDTree(np.mod(ps.x[old] - sim.domain.lo, box), boxsize=box)
+            d, _ = tree.query(np.mod(ps.x[new] - sim.domain.lo, box))
+            assert d.min() > 0.7 * 4e-4
+            seen_x.extend(ps.x[new, 0])
+    assert np.ptp(seen_x) > 0.8 * 4.8e-3
+    st = sim.get_state()
+    sim.run(n_steps=30)
+    again = _tiny(Q=4e-6, t_end=3e-3, feed="random", prefill=False).make_simulation(threads=1)
+    again.set_state(st)
+    again.run(n_steps=30)
+    assert np.array_equal(sim.particles.x, again.particles.x)
+    assert inlet.n_inserted == next(s for s in again.sources
+                                    if type(s).__name__ == "ConstantFluxInlet").n_inserted
 
 
 @pytest.mark.parametrize("mode", ["piston", "push"])

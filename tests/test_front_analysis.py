@@ -201,6 +201,34 @@ def test_front_depths_strips_periodic_wrap_and_filters():
     np.testing.assert_allclose(d, [0.2])
 
 
+def test_front_of_resolved_fluid_ignores_isolated_particles():
+    """min_neighbours: only particles with enough fluid neighbours within the radius count.
+    A lattice body (width 10 cells, straddling the periodic seam, 3 cells thick, down to
+    9 cells deep), a lone particle and a 3-particle cluster below it; the neighbour counts
+    agree with a brute-force periodic count."""
+    dx, W = 1e-3, 0.04
+    i, j, k = np.meshgrid(np.arange(-5, 5), np.arange(3), np.arange(1, 10), indexing="ij")
+    body = np.stack([(i.ravel() + 0.5) * dx, j.ravel() * dx, -k.ravel() * dx], axis=1)
+    lone = [[0.01, 0.001, -0.03]]
+    cluster = [[0.035, 0.001, -0.02], [0.036, 0.001, -0.02], [0.035, 0.002, -0.02]]
+    x = np.concatenate([body, lone, cluster])
+    kw = dict(n_sections=4, width=W, z_inlet=0.0)
+    raw = front_depths(x, **kw)
+    np.testing.assert_allclose(raw, [0.009, 0.03, np.nan, 0.02])
+    res = front_depths(x, min_neighbours=6, radius=1.5 * dx, **kw)
+    np.testing.assert_allclose(res, [0.009, np.nan, np.nan, 0.009])   # body on both sides
+    # brute-force periodic neighbour counts
+    from pysph_frac.analysis.front import _neighbour_counts
+
+    u = np.mod(x[:, 0], W)
+    d = x[:, None, :] - x[None, :, :]
+    d[..., 0] = (np.mod(u[:, None] - u[None, :] + W / 2, W)) - W / 2
+    brute = (np.sqrt((d**2).sum(-1)) <= 1.5 * dx).sum(1) - 1
+    np.testing.assert_array_equal(_neighbour_counts(x, u, 0, W, True, 1.5 * dx), brute)
+    with pytest.raises(ValueError, match="radius"):
+        front_depths(x, min_neighbours=3, **kw)
+
+
 def test_front_tracker_csv_and_restart(tmp_path):
     n = 5
     xs = (np.arange(n) + 0.5) * 0.02  # one column of particles per strip

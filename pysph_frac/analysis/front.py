@@ -68,7 +68,8 @@ _FLUID = 0
 def front_depths(x: np.ndarray, *, n_sections: int = 20, width_axis: int = 0,
                  flow_axis: int = 2, x0: float = 0.0, width: float, z_inlet: float,
                  flow_sign: int = -1, min_depth: float = 0.0, max_depth: float | None = None,
-                 periodic: bool = True) -> np.ndarray:
+                 periodic: bool = True, min_neighbours: int = 0,
+                 radius: float = 0.0) -> np.ndarray:
     r"""Front position per strip: the depth of the deepest fluid particle [m].
 
     .. math:: z_i = \max_{p \in \text{strip } i} \; s\,(x_{p,f} - z_{in}),
@@ -98,6 +99,12 @@ def front_depths(x: np.ndarray, *, n_sections: int = 20, width_axis: int = 0,
     periodic : bool, default True
         Wrap positions along `width_axis` into ``[x0, x0 + width)``; when False, particles
         outside the width are ignored.
+    min_neighbours : int, default 0
+        Count only particles with at least this many other fluid particles of `x` within
+        `radius` (periodic across the width when `periodic`): the front of the resolved
+        fluid, ignoring isolated particles and small clusters that run ahead of it.
+    radius : float
+        Neighbour radius [m]; must be > 0 when `min_neighbours` > 0.
 
     Returns
     -------
@@ -120,10 +127,28 @@ def front_depths(x: np.ndarray, *, n_sections: int = 20, width_axis: int = 0,
         keep = (u >= 0.0) & (u < width) & (depth >= min_depth)
         if max_depth is not None:
             keep &= depth <= max_depth
+        if min_neighbours > 0:
+            keep &= _neighbour_counts(x, u, width_axis, width, periodic, radius) >= min_neighbours
         strip = np.minimum((u[keep] / width * n_sections).astype(np.int64), n_sections - 1)
         np.maximum.at(out, strip, depth[keep])
     out[np.isneginf(out)] = np.nan
     return out
+
+
+def _neighbour_counts(x: np.ndarray, u: np.ndarray, width_axis: int, width: float,
+                      periodic: bool, radius: float) -> np.ndarray:
+    """Number of other points of `x` within `radius` of each (`u`: the width coordinate)."""
+    from scipy.spatial import cKDTree
+
+    if not radius > 0:
+        raise ValueError(f"radius must be > 0 m when min_neighbours > 0, got {radius!r}")
+    y = x - x.min(axis=0)
+    box = y.max(axis=0) + 2.0 * radius + 1.0          # non-periodic axes: never wrap
+    if periodic:
+        y[:, width_axis] = u
+        box[width_axis] = width
+    tree = cKDTree(y, boxsize=box)
+    return np.asarray(tree.query_ball_point(y, radius, return_length=True)) - 1
 
 
 class FrontTracker(Reporter):
@@ -166,7 +191,8 @@ class FrontTracker(Reporter):
                  min_depth: float = 0.0, max_depth: float | None = None,
                  periodic: bool = True, every_steps: int | None = None,
                  select: Callable[[Any], np.ndarray] | None = None,
-                 filename: str = FRONT_CSV) -> None:
+                 filename: str = FRONT_CSV, min_neighbours: int = 0,
+                 radius: float = 0.0) -> None:
         if every_time is None and every_steps is None:
             raise ValueError("FrontTracker: give every_time (s) and/or every_steps")
         super().__init__(every_time, every_steps)
@@ -187,6 +213,10 @@ class FrontTracker(Reporter):
         self.min_depth = float(min_depth)
         self.max_depth = None if max_depth is None else float(max_depth)
         self.periodic = bool(periodic)
+        if min_neighbours < 0 or (min_neighbours > 0 and not radius > 0):
+            raise ValueError(f"FrontTracker: need min_neighbours >= 0 and radius > 0 m, got "
+                             f"{min_neighbours}, {radius}")
+        self.min_neighbours, self.radius = int(min_neighbours), float(radius)
         self.select = select
         self.rows: list[list[float]] = []
         self._restored_rows: int | None = None
@@ -206,7 +236,8 @@ class FrontTracker(Reporter):
                             width_axis=self.width_axis, flow_axis=self.flow_axis, x0=self.x0,
                             width=self.width, z_inlet=self.z_inlet, flow_sign=self.flow_sign,
                             min_depth=self.min_depth, max_depth=self.max_depth,
-                            periodic=self.periodic)
+                            periodic=self.periodic, min_neighbours=self.min_neighbours,
+                            radius=self.radius)
 
     def start(self, sim: Any, t_end: float | None, stop_step: int | None) -> None:
         self.out_dir.mkdir(parents=True, exist_ok=True)
@@ -240,7 +271,8 @@ class FrontTracker(Reporter):
                 "flow_axis": self.flow_axis, "x0_m": self.x0, "width_m": self.width,
                 "z_inlet_m": self.z_inlet, "flow_sign": self.flow_sign,
                 "min_depth_m": self.min_depth, "max_depth_m": self.max_depth,
-                "periodic": self.periodic, "every_time_s": self.every_time,
+                "periodic": self.periodic, "min_neighbours": self.min_neighbours,
+                "radius_m": self.radius, "every_time_s": self.every_time,
                 "every_steps": self.every_steps, "columns": self.columns}
 
     def report(self, sim: Any) -> None:
