@@ -424,6 +424,8 @@ def cap_angle(sim: Simulation, L: float) -> float:
 #: per component at t = 0, falling linearly to zero at T_ANNEAL [s] (docs/calibration.md §4.7)
 ANNEAL_DV = 0.03
 T_ANNEAL = 0.25
+#: default settling time [s] of a sessile drop at REF_DX (docs/calibration.md §4.5)
+T_SETTLE = 0.4
 
 
 def _annealer(dv: float, t_anneal: float, seed: int) -> Any:
@@ -480,7 +482,7 @@ def measure_contact_angle(s_ff: float, s_sf: float, res: Resolution, volume_dx3:
     volume; annealed, the 2000- and 4000-cell drops agree within 3° at s_sf/s_ff =
     0.7, 0.8, 0.9 (docs/calibration.md §4.7-4.8).
     """
-    t_settle = protocol_time(0.4, res) if t_settle is None else t_settle
+    t_settle = protocol_time(T_SETTLE, res) if t_settle is None else t_settle
     t_avg = protocol_time(0.03, res) if t_avg is None else t_avg
     t_anneal = protocol_time(T_ANNEAL, res) if t_anneal is None else t_anneal
     if anneal_dv is None:

@@ -423,6 +423,10 @@ def _bench(argv: list[str]) -> int:
 
 
 # -- calibrate ------------------------------------------------------------------------------------
+#: sessile-drop settling time [s] of ``calibrate --quick`` at calibration.REF_DX
+_QUICK_SETTLE = 0.1
+
+
 def _calibrate(args: argparse.Namespace) -> int:
     from . import calibration as cal
 
@@ -449,7 +453,8 @@ def _calibrate(args: argparse.Namespace) -> int:
         if args.anneal_dv is not None and not (args.anneal_dv >= 0
                                                and math.isfinite(args.anneal_dv)):
             raise _InputError(f"--anneal-dv: must be >= 0 m/s, got {args.anneal_dv}")
-        t_settle = (0.1 if args.quick else 0.4) * args.dx / cal.REF_DX
+        t_settle = cal.protocol_time(_QUICK_SETTLE if args.quick else cal.T_SETTLE,
+                                     cal.Resolution(dx=args.dx))
         if args.t_anneal is not None and not 0.0 < args.t_anneal < t_settle:
             raise _InputError(f"--t-anneal: must be in (0, {t_settle}) s (the settling "
                               f"time), got {args.t_anneal}")
@@ -469,7 +474,8 @@ def _calibrate(args: argparse.Namespace) -> int:
             return cal.protocol_time(x, res)
 
         kw = {"film_kw": {"seeds": (1,), "t_settle": t(0.04), "t_avg": t(0.01)},
-              "contact_kw": {"t_settle": t(0.1), "t_avg": t(0.01), "t_anneal": t(0.06)},
+              "contact_kw": {"t_settle": t(_QUICK_SETTLE), "t_avg": t(0.01),
+                             "t_anneal": t(0.06)},
               "drop_kw": {"seeds": (1,), "t_settle": 0.03, "t_avg": 0.01},
               "max_iter": 3, "sigma_rtol": 0.1}
     contact = kw.setdefault("contact_kw", {})

@@ -224,7 +224,7 @@ def test_front_of_resolved_fluid_ignores_isolated_particles():
     d = x[:, None, :] - x[None, :, :]
     d[..., 0] = (np.mod(u[:, None] - u[None, :] + W / 2, W)) - W / 2
     brute = (np.sqrt((d**2).sum(-1)) <= 1.5 * dx).sum(1) - 1
-    np.testing.assert_array_equal(_neighbour_counts(x, u, 0, W, True, 1.5 * dx), brute)
+    np.testing.assert_array_equal(_neighbour_counts(x, 0, W, True, 1.5 * dx), brute)
     with pytest.raises(ValueError, match="radius"):
         front_depths(x, min_neighbours=3, **kw)
 

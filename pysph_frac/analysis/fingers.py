@@ -103,6 +103,24 @@ def tip_length_eq35(v_hat: float | np.ndarray, L_bar: float,
 
 
 # -- fingers in a snapshot ----------------------------------------------------------------------
+def periodic_tree(x: np.ndarray, reach: float, periodic_axis: int | None = 0,
+                  period: float | None = None) -> Any:
+    """A :class:`scipy.spatial.cKDTree` of the points `x` [m], periodic with `period` [m]
+    along `periodic_axis` (None: no periodic axis).  The other axes get a box large enough
+    that queries up to `reach` [m] never wrap.  The tree holds shifted coordinates: query it
+    with ``tree.data``, not with `x`."""
+    from scipy.spatial import cKDTree
+
+    y = x - x.min(axis=0)
+    box = 2.0 * y.max(axis=0) + 4.0 * reach + 1e-12  # open axes: large enough never to wrap
+    if periodic_axis is not None:
+        if period is None or not period > 0:
+            raise ValueError("period (> 0 m) is required with a periodic axis")
+        y[:, periodic_axis] = np.mod(x[:, periodic_axis], period)
+        box[periodic_axis] = period
+    return cKDTree(y, boxsize=box)
+
+
 def fluid_clusters(x: np.ndarray, link: float, *, periodic_axis: int | None = 0,
                    period: float | None = None) -> np.ndarray:
     """Connected fluid regions: particles closer than `link` belong to the same cluster.
@@ -125,20 +143,12 @@ def fluid_clusters(x: np.ndarray, link: float, *, periodic_axis: int | None = 0,
     """
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
-    from scipy.spatial import cKDTree
 
     x = np.asarray(x, dtype=float).reshape(-1, 3)
     n = len(x)
     if n == 0:
         return np.zeros(0, dtype=np.int64)
-    y = x - x.min(axis=0)
-    box = 2.0 * y.max(axis=0) + 4.0 * link + 1e-12  # open axes: large enough never to wrap
-    if periodic_axis is not None:
-        if period is None or not period > 0:
-            raise ValueError("period (> 0 m) is required with a periodic axis")
-        y[:, periodic_axis] = np.mod(x[:, periodic_axis], period)
-        box[periodic_axis] = period
-    tree = cKDTree(y, boxsize=box)
+    tree = periodic_tree(x, link, periodic_axis, period)
     pairs = tree.query_pairs(link, output_type="ndarray")
     g = coo_matrix((np.ones(len(pairs), dtype=np.int8), (pairs[:, 0], pairs[:, 1])),
                    shape=(n, n))

@@ -128,27 +128,22 @@ def front_depths(x: np.ndarray, *, n_sections: int = 20, width_axis: int = 0,
         if max_depth is not None:
             keep &= depth <= max_depth
         if min_neighbours > 0:
-            keep &= _neighbour_counts(x, u, width_axis, width, periodic, radius) >= min_neighbours
+            keep &= _neighbour_counts(x, width_axis, width, periodic, radius) >= min_neighbours
         strip = np.minimum((u[keep] / width * n_sections).astype(np.int64), n_sections - 1)
         np.maximum.at(out, strip, depth[keep])
     out[np.isneginf(out)] = np.nan
     return out
 
 
-def _neighbour_counts(x: np.ndarray, u: np.ndarray, width_axis: int, width: float,
-                      periodic: bool, radius: float) -> np.ndarray:
-    """Number of other points of `x` within `radius` of each (`u`: the width coordinate)."""
-    from scipy.spatial import cKDTree
+def _neighbour_counts(x: np.ndarray, width_axis: int, width: float, periodic: bool,
+                      radius: float) -> np.ndarray:
+    """Number of other points of `x` within `radius` of each (periodic across the width)."""
+    from .fingers import periodic_tree
 
     if not radius > 0:
         raise ValueError(f"radius must be > 0 m when min_neighbours > 0, got {radius!r}")
-    y = x - x.min(axis=0)
-    box = y.max(axis=0) + 2.0 * radius + 1.0          # non-periodic axes: never wrap
-    if periodic:
-        y[:, width_axis] = u
-        box[width_axis] = width
-    tree = cKDTree(y, boxsize=box)
-    return np.asarray(tree.query_ball_point(y, radius, return_length=True)) - 1
+    tree = periodic_tree(x, radius, width_axis if periodic else None, width)
+    return np.asarray(tree.query_ball_point(tree.data, radius, return_length=True)) - 1
 
 
 class FrontTracker(Reporter):
