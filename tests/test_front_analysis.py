@@ -47,7 +47,7 @@ def synthetic_front(v, t, z0=0.0, noise=0.0, L=L, seed=0):
 
 
 # -- Eqs 24-25 ----------------------------------------------------------------------------------
-@pytest.mark.parametrize("method", ["arrival", "increments", "lsq"])
+@pytest.mark.parametrize("method", ["arrival", "window", "increments", "lsq"])
 def test_constant_velocities_recovered_exactly(method):
     v = np.linspace(0.1, 0.4, 20)
     t = np.arange(0.0, 1.0, 0.005)
@@ -58,6 +58,32 @@ def test_constant_velocities_recovered_exactly(method):
     assert st.n == 20
     assert st.mean == pytest.approx(v.mean(), rel=1e-9)
     assert st.std == pytest.approx(np.sqrt(np.mean((v - v.mean()) ** 2)), rel=1e-9)
+
+
+def test_window_counts_late_and_dry_strips():
+    """Drops sliding at one speed u that enter the strips at different times: "arrival" gives
+    u everywhere; "window" (the leading front's transit, dry time counting as zero) gives the
+    displacement each strip makes inside that window, computed here by hand."""
+    u, zs, ze = 0.4, 0.002, 0.014
+    t = np.linspace(0.0, 0.1, 2001)
+    delay = np.array([0.0, 0.005, 0.02, 0.05, np.inf])   # entry time at depth 0
+    z = np.where(t[:, None] >= delay, u * (t[:, None] - delay), np.nan)
+    z = np.minimum(z, 0.024)
+    np.testing.assert_allclose(section_velocities(t, z, method="arrival", start_depth=zs,
+                                                  end_depth=ze)[:4], u, rtol=1e-9)
+    got = section_velocities(t, z, method="window", start_depth=zs, end_depth=ze)
+    ta, tb = zs / u, ze / u                                # the leading strip (no delay)
+    zhat = np.clip(u * (np.array([tb]) - delay[:4]), zs, ze)
+    np.testing.assert_allclose(got[:4], (zhat - zs) / (tb - ta), rtol=1e-6, atol=1e-12)
+    assert got[0] == pytest.approx(u) and got[3] == 0.0 and got[4] == 0.0
+    assert 0 < got[2] < got[1] < u
+    nan_dry = section_velocities(t, z, method="window", start_depth=zs, end_depth=ze,
+                                 dry_as_zero=False)
+    assert np.isnan(nan_dry[4]) and nan_dry[3] == 0.0
+    # a flat front: both methods agree
+    flat = np.minimum(np.outer(t, np.full(3, u)), 0.024)
+    np.testing.assert_allclose(section_velocities(t, flat, method="window", start_depth=zs,
+                                                  end_depth=ze), u, rtol=1e-9)
 
 
 def test_without_end_depth_the_outlet_plateau_biases_the_paper_average():
@@ -390,6 +416,12 @@ def test_plots_write_png(tmp_path):
         plots.plot_mean_velocity(vm, tmp_path / "fig3.png"),
         plots.plot_velocity_std(sd, tmp_path / "fig4.png"),
         plots.plot_vstar(vs, tmp_path / "fig7.png"),
+        # replicates as error bars, the paper drawn at the same q/K_s of a reduced set-up
+        plots.plot_mean_velocity(vm, tmp_path / "fig3e.png", errors=sd, paper_Q_factor=0.1,
+                                 paper_v_factor=0.28),
+        plots.plot_velocity_std(sd, tmp_path / "fig4e.png", errors=sd, paper_Q_factor=0.1,
+                                paper_v_factor=0.28),
+        plots.plot_vstar(vs, tmp_path / "fig7s.png", paper_factor=0.28),
         plots.plot_tip_length({"smooth": ([0.1, 0.5], [0.011, 0.02])}, tmp_path / "fig8.png"),
     ]
     for p in paths:

@@ -60,7 +60,7 @@ __all__ = [
 FRONT_CSV = "front.csv"
 FRONT_META = "front.json"
 #: ``method`` values of :func:`section_velocities`
-VELOCITY_METHODS = ("arrival", "increments", "lsq")
+VELOCITY_METHODS = ("arrival", "window", "increments", "lsq")
 _FLUID = 0
 
 
@@ -348,6 +348,21 @@ def section_velocities(times: Sequence[float] | np.ndarray, depths: np.ndarray,
         `end_depth` (the outlet; else the last sample of the window). First-passage times are
         interpolated linearly between samples. This is Eq 24 averaged over the window with
         time weights (the increments telescope), evaluated on the running maximum.
+    ``"window"``
+        Eq 24 averaged over one window common to all strips, the transit of the leading
+        front through the measurement zone: :math:`t_a` and :math:`t_b` are when the
+        deepest front of all strips, :math:`\max_i z^+_i`, first reaches `start_depth`
+        and `end_depth` (the last sample of the window if it never does), and
+
+        .. math:: v_{sec}^i = \frac{\hat z_i(t_b) - \hat z_i(t_a)}{t_b - t_a}, \qquad
+                  \hat z_i = \min(\max(z^+_i, z_s), z_e),
+
+        with :math:`z_s, z_e` = `start_depth`, `end_depth`. Time a strip spends dry or
+        behind `start_depth` counts as zero velocity, as in the paper; so a strip whose
+        fluid arrives late gets a lower velocity. This separates a stream of drops that
+        reach the strips at different times from a flat front, which ``"arrival"`` cannot:
+        it times each strip from its own first passage, so drops that slide at one speed
+        give one v_sec whenever they arrive.
     ``"increments"``
         Eq 24 literally: the unweighted mean over successive sample pairs of
         :math:`\Delta z_i/\Delta t`, using pairs inside the window with both depths finite,
@@ -418,6 +433,8 @@ def section_velocities(times: Sequence[float] | np.ndarray, depths: np.ndarray,
     if not zb > start_depth:
         raise ValueError(f"end_depth ({end_depth}) must be > start_depth ({start_depth})")
     dry = 0.0 if dry_as_zero else math.nan
+    if method == "window":
+        return _window_velocities(t, z, float(start_depth), zb, dry)
     out = np.full(z.shape[1], math.nan)
     for i in range(z.shape[1]):
         zi = z[:, i]
@@ -450,6 +467,27 @@ def section_velocities(times: Sequence[float] | np.ndarray, depths: np.ndarray,
         else:
             tc = ts - ts.mean()
             out[i] = float(np.dot(tc, zs - zs.mean()) / np.dot(tc, tc))
+    return out
+
+
+def _window_velocities(t: np.ndarray, z: np.ndarray, zs: float, ze: float,
+                       dry: float) -> np.ndarray:
+    """The "window" method of :func:`section_velocities` (see there)."""
+    fin = np.isfinite(z)
+    r = np.fmax.accumulate(np.where(fin, z, -np.inf), axis=0)   # running max per strip
+    lead = r.max(axis=1) if r.shape[1] else np.full(len(t), -np.inf)
+    out = np.full(z.shape[1], dry)
+    if len(t) < 2 or not lead[-1] >= zs:
+        return out  # the front never enters the measurement zone
+    ta = float(t[0]) if lead[0] >= zs else _first_passage(t, lead, zs)
+    tb = _first_passage(t, lead, ze) if lead[-1] >= ze else float(t[-1])
+    if not tb > ta:
+        return np.full(z.shape[1], math.nan)
+    zc = np.clip(r, zs, ze if math.isfinite(ze) else np.inf)
+    for i in range(z.shape[1]):
+        if not fin[:, i].any():
+            continue
+        out[i] = (np.interp(tb, t, zc[:, i]) - np.interp(ta, t, zc[:, i])) / (tb - ta)
     return out
 
 

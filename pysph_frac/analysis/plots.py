@@ -134,20 +134,30 @@ def plot_front_positions(times: Sequence[float] | np.ndarray, depths: np.ndarray
 
 
 def _vs_Q(series: Series, path: str | os.PathLike[str], what: str, ylabel: str,
-          paper: bool, logy: bool, title: str | None) -> Path:
+          paper: bool, logy: bool, title: str | None, errors: Series | None,
+          paper_Q_factor: float, paper_v_factor: float) -> Path:
     from ..sweep import PAPER_TABLE1
 
     fig = _figure()
     ax = fig.subplots()
+    scaled = paper_Q_factor != 1.0 or paper_v_factor != 1.0
     for k, (label, (Q, y)) in enumerate(series.items()):
         color = f"C{k}"
         Q, y = np.asarray(Q, dtype=float), np.asarray(y, dtype=float)
         o = np.argsort(Q)
-        ax.plot(Q[o], y[o], marker=_marker(label), color=color, ls="-", label=f"{label} (sim)")
+        err = None
+        if errors is not None and label in errors:
+            eQ, ey = (np.asarray(a, dtype=float) for a in errors[label])
+            err = np.interp(Q[o], eQ[np.argsort(eQ)], ey[np.argsort(eQ)])
+            err = np.where(np.isfinite(err), err, 0.0)
+        ax.errorbar(Q[o], y[o], yerr=err, marker=_marker(label), color=color, ls="-",
+                    capsize=3 if err is not None else 0, label=f"{label} (sim)")
         pc = _paper_column(label)
         if paper and pc is not None:
-            ax.plot(PAPER_TABLE1["Q"], PAPER_TABLE1[pc][what], marker=_marker(label),
-                    mfc="none", color=color, ls=":", label=f"{pc} (paper)")
+            ax.plot(paper_Q_factor * np.asarray(PAPER_TABLE1["Q"]),
+                    paper_v_factor * np.asarray(PAPER_TABLE1[pc][what]), marker=_marker(label),
+                    mfc="none", color=color, ls=":",
+                    label=f"{pc} (paper{', scaled' if scaled else ''})")
     ax.set_xscale("log")
     if logy:
         ax.set_yscale("log")
@@ -160,7 +170,8 @@ def _vs_Q(series: Series, path: str | os.PathLike[str], what: str, ylabel: str,
 
 
 def plot_mean_velocity(series: Series, path: str | os.PathLike[str], *, paper: bool = True,
-                       title: str | None = None) -> Path:
+                       title: str | None = None, errors: Series | None = None,
+                       paper_Q_factor: float = 1.0, paper_v_factor: float = 1.0) -> Path:
     r"""Paper Fig 3: mean front velocity :math:`\bar v` (Eq 25) against Q.
 
     Parameters
@@ -172,17 +183,24 @@ def plot_mean_velocity(series: Series, path: str | os.PathLike[str], *, paper: b
     paper : bool, default True
         Overlay the paper's Table 1 (open markers) for labels that match a paper column.
     title : str, optional
+    errors : mapping, optional
+        Label -> (Q, error bar [m/s]), e.g. the standard deviation over injection seeds.
+    paper_Q_factor, paper_v_factor : float, default 1
+        The paper's Q and v̄ are drawn multiplied by these: for a dynamically similar set-up,
+        the Q at the same q/K_s here, :math:`(K_s b d)_{here}/(K_s b d)_{paper}`, and
+        :math:`K_s^{here}/K_s^{paper}`.
 
     Returns
     -------
     Path
     """
     return _vs_Q(series, path, "v_mean", r"mean front velocity $\bar v$ (m/s)", paper, False,
-                 title)
+                 title, errors, paper_Q_factor, paper_v_factor)
 
 
 def plot_velocity_std(series: Series, path: str | os.PathLike[str], *, paper: bool = True,
-                      title: str | None = None) -> Path:
+                      title: str | None = None, errors: Series | None = None,
+                      paper_Q_factor: float = 1.0, paper_v_factor: float = 1.0) -> Path:
     r"""Paper Fig 4: standard deviation :math:`\sigma_v` of the section velocities against Q.
 
     Parameters
@@ -194,17 +212,21 @@ def plot_velocity_std(series: Series, path: str | os.PathLike[str], *, paper: bo
     paper : bool, default True
         Overlay the paper's Table 1.
     title : str, optional
+    errors, paper_Q_factor, paper_v_factor :
+        As in :func:`plot_mean_velocity`.
 
     Returns
     -------
     Path
     """
-    return _vs_Q(series, path, "sd", r"standard deviation $\sigma_v$ (m/s)", paper, True, title)
+    return _vs_Q(series, path, "sd", r"standard deviation $\sigma_v$ (m/s)", paper, True, title,
+                 errors, paper_Q_factor, paper_v_factor)
 
 
 def plot_vstar(series: Mapping[str, tuple[Sequence[float], Sequence[float]]],
                path: str | os.PathLike[str], *, paper: bool = True, experiment: bool = True,
-               fits: bool = True, title: str | None = None) -> Path:
+               fits: bool = True, title: str | None = None,
+               paper_factor: float = 1.0) -> Path:
     r"""Paper Fig 7: :math:`v^* = \bar v/b` against :math:`q = Q/(bd)`, log-log (Eqs 26–27).
 
     Parameters
@@ -221,6 +243,9 @@ def plot_vstar(series: Mapping[str, tuple[Sequence[float], Sequence[float]]],
         Power-law fits :math:`v^* = C q^p` (:func:`~pysph_frac.analysis.front.power_law_fit`)
         of every series and of the experiment, with p in the legend.
     title : str, optional
+    paper_factor : float, default 1
+        The paper's q and v* are drawn multiplied by this (K_s(here)/K_s(paper) for a
+        dynamically similar set-up with the paper's aperture); the experiment is not.
 
     Returns
     -------
@@ -248,10 +273,11 @@ def plot_vstar(series: Mapping[str, tuple[Sequence[float], Sequence[float]]],
                 label=f"{label} (sim{extra})")
         pc = _paper_column(label)
         if paper and pc is not None:
-            pq, pv = np.asarray(PAPER_TABLE2["q"]), np.asarray(PAPER_TABLE2[pc])
+            pq = paper_factor * np.asarray(PAPER_TABLE2["q"])
+            pv = paper_factor * np.asarray(PAPER_TABLE2[pc])
             extra = fit_line(pq, pv, color, ":") if fits else ""
             ax.plot(pq, pv, marker=_marker(label), mfc="none", color=color, ls="none",
-                    label=f"{pc} (paper{extra})")
+                    label=f"{pc} (paper{', scaled' if paper_factor != 1.0 else ''}{extra})")
     if experiment:
         eq, ev = np.asarray(NICHOLL_GLASS_2005["q"]), np.asarray(NICHOLL_GLASS_2005["vf_star"])
         extra = fit_line(eq, ev, "k", "--") if fits else ""
