@@ -23,7 +23,7 @@ A *sweep file* (TOML) names a base scene and the values to vary; every combinati
     "run.t_end" = 2.0
 
     [analysis]                              # optional: how v_sec is computed (Eq 24)
-    method = "arrival"                      # "arrival" | "increments" | "lsq"
+    method = "arrival"                      # "arrival" | "window" | "increments" | "lsq"
     start_depth = 0.0                       # m below the inlet
     end_depth = 0.27                        # m; default: 0.9 x fracture.length of the case
     # t_start, t_end (s): optional time window; dry_as_zero = true
@@ -34,6 +34,11 @@ A *sweep file* (TOML) names a base scene and the values to vary; every combinati
     width = 0.1                             # m; default: fracture.width of the cases
     # paper = {D10 = "D10"}                 # column label -> paper column (smooth, D10, D20)
     # paper_velocity_scale = 0.2817         # K_s(here)/K_s(paper): compare at equal q/K_s
+    # replicates = "injection.seed"         # a vary key of repeats: cells average over it
+
+With ``replicates``, that vary key makes no columns: each cell is the mean over its values
+(v̄ and σ_v of each repeat averaged), and the tables add the sample standard deviation of
+v̄ and of σ_v over the repeats (e.g. injection seeds), the error bars of one realisation.
 
 Presets. Any top-level table other than the reserved ``base, name, vary, overrides, analysis,
 table, presets`` is a preset group, named by a vary key's last component (``roughness``) or
@@ -173,7 +178,7 @@ PAPER_TIP = {"L_bar_sim_m": 0.010, "L_bar_exp_m": 0.0285, "eps": 0.1}
 
 _RESERVED = ("base", "name", "vary", "overrides", "analysis", "table", "presets")
 _ANALYSIS_KEYS = ("method", "start_depth", "end_depth", "t_start", "t_end", "dry_as_zero")
-_TABLE_KEYS = ("rows", "aperture", "width", "paper", "paper_velocity_scale")
+_TABLE_KEYS = ("rows", "aperture", "width", "paper", "paper_velocity_scale", "replicates")
 _PAPER_ALIASES = {"smooth": "smooth", "d10": "D10", "d20": "D20", "rough_d10": "D10",
                   "rough_d20": "D20"}
 
@@ -236,14 +241,19 @@ class Sweep:
         if self.table.get("rows"):
             return str(self.table["rows"])
         for k, vals in self.vary.items():
-            if all(_is_number(v) for v in vals):
+            if k != self.replicate_key and all(_is_number(v) for v in vals):
                 return k
         return None
 
     @property
     def column_keys(self) -> list[str]:
         """The vary keys whose combinations make the table columns."""
-        return [k for k in self.vary if k != self.row_key]
+        return [k for k in self.vary if k not in (self.row_key, self.replicate_key)]
+
+    @property
+    def replicate_key(self) -> str | None:
+        """The vary key of repeats that the tables average over (``table.replicates``)."""
+        return str(self.table["replicates"]) if self.table.get("replicates") else None
 
 
 # -- loading --------------------------------------------------------------------------------------
@@ -395,6 +405,10 @@ def sweep_from_dict(raw: Mapping[str, Any], source: str = "<dict>",
         errors.append(f"table.rows: {table['rows']!r} is not a key of [vary]")
     elif "rows" in table and not all(_is_number(v) for v in vary[table["rows"]]):
         errors.append(f"table.rows: the values of {table['rows']!r} must be numbers (Q)")
+    if "replicates" in table and (table["replicates"] not in vary
+                                  or table["replicates"] == table.get("rows")):
+        errors.append(f"table.replicates: {table['replicates']!r} must be a key of [vary] "
+                      f"other than table.rows")
     for k in ("aperture", "width"):
         if k in table and not (_is_number(table[k]) and table[k] > 0):
             errors.append(f"table.{k}: expected a number > 0 (m), got {table[k]!r}")
@@ -968,11 +982,13 @@ def assemble_tables(sw: Sweep, out: str | os.PathLike[str], *,
         lab = _col_label(c, ck)
         if lab not in cols:
             cols.append(lab)
-    cell: dict[tuple[float, str], CaseResult] = {}
+    # a cell holds one result per replicate (one without table.replicates)
+    cell: dict[tuple[float, str], list[CaseResult]] = {}
     for r in results:
         if rk is None:
             continue
-        cell[(float(r.case.values[rk]), _col_label(r.case, ck))] = r
+        cell.setdefault((float(r.case.values[rk]), _col_label(r.case, ck)), []).append(r)
+    reps = sw.replicate_key is not None
 
     def geo(key: str, tkey: str, default: float) -> float:
         if tkey in sw.table:
@@ -1000,23 +1016,44 @@ def assemble_tables(sw: Sweep, out: str | os.PathLike[str], *,
             return math.nan
         return pscale * float(PAPER_TABLE2[pc][i])
 
+    def values(Q: float, col: str, what: str) -> np.ndarray:
+        v = np.array([float(getattr(r, what)) for r in cell.get((Q, col), [])])
+        return v[np.isfinite(v)]
+
     def sim(Q: float, col: str, what: str) -> float:
-        r = cell.get((Q, col))
-        return math.nan if r is None else float(getattr(r, what))
+        """The cell's value: the mean over its replicates."""
+        v = values(Q, col, what)
+        return float(v.mean()) if len(v) else math.nan
+
+    def spread(Q: float, col: str, what: str) -> float:
+        """Sample standard deviation over the replicates (NaN below two)."""
+        v = values(Q, col, what)
+        return float(v.std(ddof=1)) if len(v) >= 2 else math.nan
+
+    def shown(Q: float, col: str, what: str) -> str:
+        txt = _fmt(sim(Q, col, what))
+        if reps and math.isfinite(spread(Q, col, what)):
+            txt += f" ± {_fmt(spread(Q, col, what), 2)}"
+        return txt
 
     written: dict[str, Path] = {}
     # Table 1
     hdr = ["Q_m3_per_s", "q_m_per_s", "paper_Q_m3_per_s"]
     for c in cols:
         hdr += [f"{c}_v_mean", f"{c}_sd", f"{c}_n", f"paper_{c}_v_mean", f"paper_{c}_sd"]
+        if reps:
+            hdr += [f"{c}_replicates", f"{c}_v_mean_spread", f"{c}_sd_spread"]
     lines = []
     for Q in rows:
         i = _paper_row(Q / (b * d), scale=pscale)
         line: list[Any] = [Q, Q / (b * d), math.nan if i is None else PAPER_TABLE1["Q"][i]]
         for c in cols:
-            r = cell.get((Q, c))
-            line += [sim(Q, c, "v_mean"), sim(Q, c, "v_std"), "" if r is None else r.n,
+            rs = cell.get((Q, c), [])
+            line += [sim(Q, c, "v_mean"), sim(Q, c, "v_std"),
+                     "" if not rs else sum(r.n for r in rs) // len(rs),
                      paper1(Q, c, "v_mean"), paper1(Q, c, "sd")]
+            if reps:
+                line += [len(rs), spread(Q, c, "v_mean"), spread(Q, c, "v_std")]
         lines.append(line)
     written["table1.csv"] = _write_csv(out / "table1.csv", hdr, lines)
     md = ["| Q (m³/s) | q (m/s) | "
@@ -1025,8 +1062,8 @@ def assemble_tables(sw: Sweep, out: str | os.PathLike[str], *,
     for Q in rows:
         cells = [f"{Q:g}", f"{Q / (b * d):.3g}"]
         for c in cols:
-            cells.append(f"{_fmt(sim(Q, c, 'v_mean'))} ({_fmt(paper1(Q, c, 'v_mean'))})")
-            cells.append(f"{_fmt(sim(Q, c, 'v_std'))} ({_fmt(paper1(Q, c, 'sd'))})")
+            cells.append(f"{shown(Q, c, 'v_mean')} ({_fmt(paper1(Q, c, 'v_mean'))})")
+            cells.append(f"{shown(Q, c, 'v_std')} ({_fmt(paper1(Q, c, 'sd'))})")
         md.append("| " + " | ".join(cells) + " |")
     md += ["", f"Simulated (paper, Table 1 of Shigorina et al. 2019). v̄: mean over the "
            f"sections of the front velocity v_sec (Eq 24, method "
@@ -1034,6 +1071,10 @@ def assemble_tables(sw: Sweep, out: str | os.PathLike[str], *,
            f"over the sections (m/s). Paper rows matched by q = Q/(b d) (b = {b:g} m, "
            f"d = {d:g} m here; the paper's Q = q x {PAPER_SETUP['aperture_m']:g} m x "
            f"{PAPER_SETUP['width_m']:g} m)."]
+    if reps:
+        n_rep = len(sw.vary[sw.replicate_key])
+        md += ["", f"Each cell: mean ± sample standard deviation over the {n_rep} values of "
+               f"{sw.replicate_key} (v̄ and σ_v of each realisation, averaged)."]
     if pscale != 1.0:
         md += ["", f"Dynamically similar comparison: the paper's q, v̄, σ_v (and v* in "
                f"Table 2) are multiplied by paper_velocity_scale = {pscale:g} = K_s(here) / "

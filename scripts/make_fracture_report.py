@@ -5,6 +5,7 @@ Usage::
 
     python scripts/make_fracture_report.py SWEEP_DIR [--out DIR] [--include-partial]
                                            [--no-fingers] [--fingers-min-depth M]
+                                           [--fingers-max-depth F]
 
 SWEEP_DIR is the folder written by ``pysph-frac sweep`` (it holds ``sweep.json`` and one
 folder per case). The script
@@ -82,8 +83,13 @@ def _scene(case_dir: Path) -> dict[str, Any]:
         return {}
 
 
-def case_fingertips(case_dir: Path, min_depth: float) -> list[dict[str, Any]]:
-    """Fingertips of the last checkpoint of a case, with v̂ and L_tip cos φ (Eq 35)."""
+def case_fingertips(case_dir: Path, min_depth: float, max_depth_fraction: float = 0.9
+                    ) -> list[dict[str, Any]]:
+    """Fingertips of the last checkpoint of a case, with v̂ and L_tip cos φ (Eq 35).
+
+    Tips deeper than ``max_depth_fraction`` x the fracture length are left out: the outlet
+    deletes the lower part of a drop there, and what is left recoils (measured: drops
+    within 2 mm of the outlet of the reduced set-up move upwards at up to 0.2 m/s)."""
     from pysph_frac.io.checkpoint import latest_checkpoint, load_checkpoint
 
     ck = latest_checkpoint(case_dir)
@@ -109,7 +115,10 @@ def case_fingertips(case_dir: Path, min_depth: float) -> list[dict[str, Any]]:
                       width_axis=meta["width_axis"], flow_axis=meta["flow_axis"],
                       flow_sign=meta["flow_sign"], min_depth=max(min_depth, meta["min_depth_m"]))
     out = []
+    length = float(fr.get("length", math.inf))
     for f in tips:
+        if f.front_depth > max_depth_fraction * length:
+            continue
         d = f.as_dict()
         d.update(time_s=float(st["attrs"]["time"]), K_s=ks,
                  v_hat=float(scaled_velocity(f.velocity, ks, phi)),
@@ -127,6 +136,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-fingers", action="store_true", help="skip Fig 8 (fingertips)")
     ap.add_argument("--fingers-min-depth", type=float, default=0.005, metavar="M",
                     help="ignore fluid shallower than M metres below the inlet (default 0.005)")
+    ap.add_argument("--fingers-max-depth", type=float, default=0.9, metavar="F",
+                    help="ignore fingertips deeper than F x the fracture length, where the "
+                         "outlet truncates them (default 0.9)")
     args = ap.parse_args(argv)
 
     sd = Path(args.sweep_dir)
@@ -169,16 +181,35 @@ def main(argv: list[str] | None = None) -> int:
         d = float(sw.table.get("width", next(
             (r.geometry["width"] for r in results if "width" in r.geometry),
             PAPER_SETUP["width_m"])))
-        mean = {k: ([q for q, _ in v], [r.v_mean for _, r in v]) for k, v in series.items()}
-        std = {k: ([q for q, _ in v], [r.v_std for _, r in v]) for k, v in series.items()}
-        vstar = {k: ([q / (b * d) for q, _ in v], [r.v_mean / b for _, r in v])
-                 for k, v in series.items()}
+        # replicates (table.replicates, e.g. injection seeds): the mean per Q, and their
+        # sample standard deviation as error bars, as in table1
+        def reduce(v: list[tuple[float, CaseResult]], what: str
+                   ) -> tuple[list[float], list[float], list[float]]:
+            qs = sorted({q for q, _ in v})
+            vals = [np.array([getattr(r, what) for q2, r in v if q2 == q]) for q in qs]
+            vals = [x[np.isfinite(x)] for x in vals]
+            return (qs, [float(x.mean()) if len(x) else math.nan for x in vals],
+                    [float(x.std(ddof=1)) if len(x) > 1 else math.nan for x in vals])
+
+        mean, std, err_mean, err_std, vstar = {}, {}, {}, {}, {}
+        for k, v in series.items():
+            qs, m, em = reduce(v, "v_mean")
+            _, s_, es = reduce(v, "v_std")
+            mean[k], std[k] = (qs, m), (qs, s_)
+            err_mean[k], err_std[k] = (qs, em), (qs, es)
+            vstar[k] = ([q / (b * d) for q in qs], [x / b for x in m])
+        reps = sw.replicate_key is not None
+        # a dynamically similar set-up: the paper drawn at the same q/K_s
+        pv = float(sw.table.get("paper_velocity_scale", 1.0))
+        pq = pv * b * d / (PAPER_SETUP["aperture_m"] * PAPER_SETUP["width_m"])
         figs.append(("Fig 3: mean front velocity", plot_mean_velocity(
-            mean, out / "fig3_mean_velocity.png")))
+            mean, out / "fig3_mean_velocity.png", errors=err_mean if reps else None,
+            paper_Q_factor=pq, paper_v_factor=pv)))
         figs.append(("Fig 4: standard deviation of the section velocities", plot_velocity_std(
-            std, out / "fig4_velocity_std.png")))
+            std, out / "fig4_velocity_std.png", errors=err_std if reps else None,
+            paper_Q_factor=pq, paper_v_factor=pv)))
         figs.append(("Fig 7: normalised velocity against specific discharge", plot_vstar(
-            vstar, out / "fig7_vstar.png")))
+            vstar, out / "fig7_vstar.png", paper_factor=pv)))
 
     # Fig 8
     tips_rows: list[dict[str, Any]] = []
@@ -189,7 +220,8 @@ def main(argv: list[str] | None = None) -> int:
             print("h5py not installed: Fig 8 (fingertips) skipped", file=sys.stderr)
         else:
             for r in results:
-                for row in case_fingertips(sd / r.case.name, args.fingers_min_depth):
+                for row in case_fingertips(sd / r.case.name, args.fingers_min_depth,
+                                           args.fingers_max_depth):
                     row.update(case=r.case.name, column=_column(sw, r))
                     tips_rows.append(row)
     if tips_rows:

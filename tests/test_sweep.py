@@ -236,6 +236,64 @@ def test_run_skip_done_resume_and_tables(tmp_path):
     assert "paper_velocity_scale = 0.5" in (out / "table1.md").read_text()
 
 
+def test_replicates_average_into_one_column_with_error_bars(tmp_path):
+    """table.replicates = "injection.seed": the seeds make no columns; each cell is the mean
+    of the seeds' v̄ and σ_v, with their sample standard deviation beside it."""
+    text = SWEEP.replace('"fracture.roughness" = ["smooth", "D10"]',
+                         '"fracture.roughness" = ["smooth", "D10"]\n"injection.seed" = [0, 1, 2]')
+    text = text.replace("width = 0.1", 'width = 0.1\nreplicates = "injection.seed"')
+    sw = load_sweep(write_sweep(tmp_path, text))
+    assert sw.column_keys == ["fracture.roughness"] and sw.row_key == "injection.Q"
+    assert len(sw.cases) == 24
+
+    def runner(case, out_dir, threads):
+        v = section_speeds(case) * (1.0 + 0.1 * case.values["injection.seed"])
+        t = np.linspace(0.0, 0.3 / v.min(), 200)
+        z = np.minimum(np.outer(t, v), 0.3 - 1e-4)
+        np.savetxt(out_dir / FRONT_CSV, np.column_stack([t, z]), delimiter=",",
+                   header=",".join(["time_s"] + [f"depth_{i}" for i in range(20)]),
+                   comments="")
+
+    out = tmp_path / "out"
+    run_sweep(sw, out, runner=runner, validate=no_validate)
+    with open(out / "table1.csv") as f:
+        rows = list(csv.DictReader(f))
+    r = rows[1]                                     # Q = 2e-5: q = 0.1 m/s
+    factors = 1.0 + 0.1 * np.arange(3)
+    base = math.sqrt(0.1) * (1.0 + 0.1 * np.linspace(-1, 1, 20))
+    means = factors * base.mean()
+    sds = factors * base.std()
+    assert int(r["smooth_replicates"]) == 3
+    assert float(r["smooth_v_mean"]) == pytest.approx(means.mean(), rel=1e-9)
+    assert float(r["smooth_v_mean_spread"]) == pytest.approx(means.std(ddof=1), rel=1e-9)
+    assert float(r["smooth_sd"]) == pytest.approx(sds.mean(), rel=1e-9)
+    assert float(r["smooth_sd_spread"]) == pytest.approx(sds.std(ddof=1), rel=1e-9)
+    md = (out / "table1.md").read_text()
+    assert "seed=" not in md.splitlines()[0]
+    assert f"{means.mean():.3g} ± {means.std(ddof=1):.2g} (0.41)" in md
+    assert "3 values of injection.seed" in md
+    # the report script draws the replicates as one series with error bars
+    pytest.importorskip("matplotlib")
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(
+        "make_fracture_report", REPO / "scripts" / "make_fracture_report.py")
+    report = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(report)
+    assert report.main([str(out), "--out", str(tmp_path / "rep"), "--no-fingers"]) == 0
+    for name in ("fig3_mean_velocity.png", "fig4_velocity_std.png", "fig7_vstar.png",
+                 "fracture_report.md"):
+        assert (tmp_path / "rep" / name).stat().st_size > 0
+    assert "± " in (tmp_path / "rep" / "fracture_report.md").read_text()
+
+    import tomllib
+
+    raw = tomllib.loads(text)
+    raw["table"]["replicates"] = "injection.nope"
+    with pytest.raises(SweepError, match="table.replicates"):
+        sweep_from_dict(raw, "x.toml", root=tmp_path)
+
+
 def test_validation_happens_before_any_run(tmp_path):
     sw = load_sweep(write_sweep(tmp_path))
     runner = FakeRunner()
