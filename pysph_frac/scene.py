@@ -87,6 +87,7 @@ from .particles import FLUID, SOLID, ParticleSet
 from .registry import lookup, names
 from .reporters import CheckpointReporter, ProgressReporter, SummaryReporter, VTKReporter
 from .simulation import Simulation
+from .sources import FEEDS
 
 if TYPE_CHECKING:  # pragma: no cover
     from importlib.resources.abc import Traversable
@@ -255,7 +256,11 @@ _INJECTION = (
           choices=("push", "piston")),
     Param("feed", "", "'layers': a whole lattice layer every dx/q; 'random': single "
           "particles at random free cells at the mean rate (continuous, uncorrelated across "
-          "the width)", default="layers", kind="str", choices=("layers", "random")),
+          "the width); 'parcels': blocks of parcel x aperture x parcel cells (drops bridging "
+          "both walls) at random free places at the mean rate", default="layers", kind="str",
+          choices=FEEDS),
+    Param("parcel", "", "edge of a parcel in lattice cells, across the width and along the "
+          "flow (feed = 'parcels')", default=4, kind="int", low=1),
     Param("prefill", "", "fill the inlet buffer with fluid at t = 0 (false: start empty)",
           default=True, kind="bool"),
     Param("outlet_slack", "m", "particles past the outlet plane are removed at the next "
@@ -752,12 +757,16 @@ def _fracture(cfg: dict[str, Any], dx: float, h: float, errors: list[str]
         rho0 = cfg["eos"].get("rho0", 1000.0)
         mass = cfg["particles"].get("mass") or rho0 * dx**3
         inj = cfg["injection"]
-        inlet, outlet = make_inlet_outlet(spec, field, inj["Q"], dx, mass, z_top, rho0,
-                                          inj["jitter"], inj["seed"], inj["piston"],
-                                          inj["mode"],
-                                          h if inj["outlet_slack"] is None
-                                          else inj["outlet_slack"],
-                                          inj["feed"], inj["prefill"])
+        try:
+            inlet, outlet = make_inlet_outlet(spec, field, inj["Q"], dx, mass, z_top, rho0,
+                                              inj["jitter"], inj["seed"], inj["piston"],
+                                              inj["mode"],
+                                              h if inj["outlet_slack"] is None
+                                              else inj["outlet_slack"],
+                                              inj["feed"], inj["prefill"], inj["parcel"])
+        except ValueError as exc:
+            errors.append(str(exc) if str(exc).startswith("injection") else f"injection: {exc}")
+            return None
         out["inlet"], out["outlet"] = inlet, outlet
         blocks.append(_Block("fluid", 0, {"shape": "inlet_piston",
                                           "velocity": tuple(inlet.velocity.tolist())},

@@ -15,6 +15,8 @@ import numpy as np
 
 from .particles import FLUID
 
+FEEDS = ("layers", "random", "parcels")
+
 
 class ConstantFluxInlet:
     r"""Inject fluid at volumetric flux Q [m^3/s] by inserting lattice layers.
@@ -42,14 +44,24 @@ class ConstantFluxInlet:
         no instability could ever pick a wavelength; the jitter is the seed noise.
         It is drawn from a generator keyed by (seed, layer index): a restarted run
         inserts identical particles without storing generator state.
-    seed : seed of the jitter (and of the cells chosen by the "random" feed).
+    seed : seed of the jitter (and of the places chosen by the "random" and "parcels"
+        feeds).
     feed : "layers" (default) inserts a whole lattice layer of all cells every dx/q.
         "random" inserts single particles at randomly chosen free cells of the insertion
         plane (no fluid particle within 0.9 dx there), as soon as the injected volume
         falls behind Q t by a particle: the feed is then continuous in time and
         uncorrelated across the width (at low flux a layer feed releases full-width
         lattice sheets, docs/fracture_study.md).  If no cell is free the insertion waits,
-        and catches up when cells free.
+        and catches up when cells free.  "parcels" inserts resolved blocks instead of
+        single particles: ``parcel`` consecutive columns of cells across the width (the
+        first cross axis, periodic; a column is every cell at one position along it, so
+        the block spans the aperture) by ``parcel`` layers along the flow, at a randomly
+        chosen free place, whenever the injected volume falls a parcel behind Q t.  A
+        single SPH particle has no cohesion and no contact line and falls freely, so a
+        random single-particle feed at low flux produces noise, not drops; a parcel of
+        a kernel size is a drop (slug) bridging both walls, the way a dripping line
+        source feeds a fracture.
+    parcel : edge of a parcel in lattice cells (``feed = "parcels"`` only), >= 1.
     prefill : fill the piston zone with lattice layers at t = 0 (default True); False
         starts with an empty inlet, so that all the fluid in the fracture was injected.
     mode : "push" (default) holds a piston-zone particle at the inlet velocity only
@@ -66,7 +78,7 @@ class ConstantFluxInlet:
                  flow_axis: int, top: float, release: float, dx: float, mass: float,
                  flow_sign: int = -1, rho0: float = 1000.0, jitter: float = 0.1,
                  seed: int = 0, mode: str = "push", feed: str = "layers",
-                 prefill: bool = True) -> None:
+                 prefill: bool = True, parcel: int = 4) -> None:
         if not Q > 0:
             raise ValueError(f"injection.Q: must be > 0 m^3/s, got {Q}")
         self.Q = float(Q)
@@ -89,12 +101,29 @@ class ConstantFluxInlet:
         if mode not in ("push", "piston"):
             raise ValueError(f"injection.mode: must be 'push' or 'piston', got {mode!r}")
         self.mode = mode
-        if feed not in ("layers", "random"):
-            raise ValueError(f"injection.feed: must be 'layers' or 'random', got {feed!r}")
+        if feed not in FEEDS:
+            raise ValueError(f"injection.feed: must be one of {FEEDS}, got {feed!r}")
         self.feed = feed
         self.prefill = bool(prefill)
+        # columns: the cells grouped by their coordinate along the first cross axis,
+        # in increasing order (periodic neighbours wrap around)
+        xs, self._col_of = np.unique(np.round(self.cells[:, 0] / self.dx, 6),
+                                     return_inverse=True)
+        self.n_columns = len(xs)
+        self.parcel = int(parcel)
+        if feed == "parcels" and not 1 <= self.parcel <= self.n_columns:
+            raise ValueError(f"injection.parcel: must be in [1, {self.n_columns}] cells (the "
+                             f"inlet's columns across the width), got {parcel}")
+        if feed == "parcels" and (self.parcel - 1) * self.dx > abs(self.top - self.release):
+            raise ValueError(f"injection.parcel: {parcel} layers do not fit in the inlet zone "
+                             f"of {abs(self.top - self.release):.3g} m (raise fracture.buffer "
+                             f"or injection.piston, or lower parcel)")
+        counts = np.bincount(self._col_of, minlength=self.n_columns)
+        self._min_parcel = self.parcel * min(  # cells of the smallest parcel
+            int(np.roll(counts, -s)[:self.parcel].sum()) for s in range(self.n_columns)) \
+            if self.parcel <= self.n_columns else 0
         self.n_layers = 0          # layers inserted so far (beyond the initial piston)
-        self.n_inserted = 0        # particles inserted so far by the "random" feed
+        self.n_inserted = 0        # particles inserted so far by the "random"/"parcels" feed
 
     @property
     def velocity(self) -> np.ndarray:
@@ -124,7 +153,7 @@ class ConstantFluxInlet:
 
     def injected_volume(self) -> float:
         """Volume inserted after t = 0 [m^3] (lattice cells x dx^3)."""
-        if self.feed == "random":
+        if self.feed != "layers":
             return self.n_inserted * self.dx**3
         return self.n_layers * len(self.cells) * self.dx**3
 
@@ -149,6 +178,9 @@ class ConstantFluxInlet:
         if self.feed == "random":
             self._insert_random(sim, v)
             return
+        if self.feed == "parcels":
+            self._insert_parcels(sim, v)
+            return
         due = int(math.floor(self.q_cells * sim.time / self.dx + 1e-9))
         if due > self.n_layers:
             new = []
@@ -161,26 +193,37 @@ class ConstantFluxInlet:
             self.n_layers = due
             sim.particles_changed()
 
+    def _free_cells(self, sim: Any, n_layers: int) -> np.ndarray:
+        """(n_layers, n_cells) bool: no fluid particle within 0.9 dx of the cell in layer k
+        (k dx below the insertion plane), by the domain's minimum image across periodic
+        axes.  Only particles near these layers are checked: few, so a dense check is cheap."""
+        ps = sim.particles
+        ax = list(self.cross_axes)
+        free = np.ones((n_layers, len(self.cells)), dtype=bool)
+        depth = (ps.x[:, self.flow_axis] - self.top) * self.flow_sign  # >= 0 below the plane
+        near = (ps.phase == FLUID) & (depth > -self.dx) & (depth < n_layers * self.dx)
+        if not near.any():
+            return free
+        cell3 = np.zeros((len(self.cells), 3))
+        cell3[:, ax] = self.cells
+        for k in range(n_layers):
+            sel = near & (np.abs(depth - k * self.dx) < self.dx)
+            if not sel.any():
+                continue
+            xn = ps.x[sel].copy()
+            xn[:, self.flow_axis] = 0.0
+            for j0 in range(0, len(xn), 256):
+                d = sim.domain.minimum_image(cell3[:, None, :] - xn[None, j0:j0 + 256, :])
+                free[k] &= ((d**2).sum(axis=-1) > (0.9 * self.dx) ** 2).all(axis=1)
+        return free
+
     def _insert_random(self, sim: Any, v: np.ndarray) -> None:
         """The "random" feed: single particles at free cells until Q t is matched."""
         due = int(math.floor(self.Q * sim.time / self.dx**3 + 1e-9)) - self.n_inserted
         if due <= 0:
             return
-        ps = sim.particles
         ax = list(self.cross_axes)
-        near = (ps.phase == FLUID) & (np.abs(ps.x[:, self.flow_axis] - self.top) < self.dx)
-        free = np.ones(len(self.cells), dtype=bool)
-        if near.any():
-            # a cell is taken by any particle within 0.9 dx of it (minimum image across
-            # periodic axes); the plane holds few particles, so a dense check is cheap
-            cell3 = np.zeros((len(self.cells), 3))
-            cell3[:, ax] = self.cells
-            xn = ps.x[near].copy()
-            xn[:, self.flow_axis] = 0.0
-            for j0 in range(0, len(xn), 256):
-                d = sim.domain.minimum_image(cell3[:, None, :] - xn[None, j0:j0 + 256, :])
-                free &= ((d**2).sum(axis=-1) > (0.9 * self.dx) ** 2).all(axis=1)
-        idx = np.flatnonzero(free)
+        idx = np.flatnonzero(self._free_cells(sim, 1)[0])
         k = min(due, len(idx))
         if k == 0:
             return
@@ -193,9 +236,54 @@ class ConstantFluxInlet:
         x[:, self.flow_axis] = self.top
         if self.jitter > 0:
             x[:, ax] += rng.uniform(-self.jitter, self.jitter, (k, 2)) * self.dx
-        ps.add(x, self.mass, FLUID, v, self.rho0)
+        sim.particles.add(x, self.mass, FLUID, v, self.rho0)
         self.n_inserted += k
         sim.particles_changed()
+
+    def parcel_cells(self, start: int) -> np.ndarray:
+        """Indices of the cells in the ``parcel`` columns from column ``start`` (wrapping)."""
+        cols = (start + np.arange(self.parcel)) % self.n_columns
+        return np.flatnonzero(np.isin(self._col_of, cols))
+
+    def _insert_parcels(self, sim: Any, v: np.ndarray) -> None:
+        """The "parcels" feed: blocks of parcel x (aperture) x parcel cells at random free
+        places, one whenever the injected volume falls a parcel behind Q t."""
+        n = self.parcel
+        owed = self.Q * sim.time - self.n_inserted * self.dx**3   # [m^3]
+        if owed < self._min_parcel * self.dx**3 * (1 - 1e-9):
+            return
+        # Each insertion forces a neighbour-list rebuild; parcels are still inserted as
+        # soon as they are due.  Waiting for a rebuild that is due anyway saved 20 % of
+        # the rebuilds at Q = 8.1e-5 m^3/s, but in an empty fracture no rebuild falls
+        # due, and the parcels then came in bunches of a layer's volume (measured).
+        free = self._free_cells(sim, n).all(axis=0)
+        ax = list(self.cross_axes)
+        placed = []
+        while True:
+            col_free = np.bincount(self._col_of, weights=~free, minlength=self.n_columns) == 0
+            starts = np.flatnonzero(np.all([np.roll(col_free, -j) for j in range(n)], axis=0))
+            if len(starts) == 0:
+                break  # the inlet is full: the volume owed is carried over
+            # keyed by the count so far: a restart draws the same places
+            rng = np.random.default_rng([self.seed, self.n_inserted, 2**29])
+            cells = self.parcel_cells(int(rng.choice(starts)))
+            size = n * len(cells)
+            if owed < size * self.dx**3 * (1 - 1e-9):
+                break
+            x = np.empty((size, 3))
+            x[:, ax[0]] = np.tile(self.cells[cells, 0], n)
+            x[:, ax[1]] = np.tile(self.cells[cells, 1], n)
+            x[:, self.flow_axis] = self.top + self.flow_sign * self.dx * np.repeat(
+                np.arange(n), len(cells))
+            if self.jitter > 0:
+                x[:, ax] += rng.uniform(-self.jitter, self.jitter, (size, 2)) * self.dx
+            placed.append(x)
+            self.n_inserted += size
+            owed -= size * self.dx**3
+            free[cells] = False
+        if placed:
+            sim.particles.add(np.concatenate(placed), self.mass, FLUID, v, self.rho0)
+            sim.particles_changed()
 
     def state(self) -> dict[str, Any]:
         return {"n_layers": self.n_layers, "n_inserted": self.n_inserted}

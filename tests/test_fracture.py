@@ -28,7 +28,8 @@ def test_paper_critical_flux():
     assert tilted["Q_crit"] == pytest.approx(0.5 * hy["Q_crit"], rel=1e-12)
 
 
-def _tiny(Q=4e-6, rough=False, t_end=4e-3, mode="push", feed="layers", prefill=True):
+def _tiny(Q=4e-6, rough=False, t_end=4e-3, mode="push", feed="layers", prefill=True,
+          parcel=3):
     d = {
         "run": {"name": "tiny", "t_end": t_end},
         "output": {"vtu_every": 0.0},
@@ -36,7 +37,8 @@ def _tiny(Q=4e-6, rough=False, t_end=4e-3, mode="push", feed="layers", prefill=T
         "fracture": {"width": 4.8e-3, "length": 6e-3, "aperture": 2e-3,
                      "roughness": "self_affine" if rough else "smooth",
                      "rough_D": 4e-3 if rough else 0.0},
-        "injection": {"Q": Q, "mode": mode, "feed": feed, "prefill": prefill},
+        "injection": {"Q": Q, "mode": mode, "feed": feed, "prefill": prefill,
+                      "parcel": parcel},
         "eos": {"c": 2.5},
         "force": {"model": "shigorina2019", "s_ff": 2.73e-5, "s_sf": 1.885e-5},
         "wall": {"model": "proximity_ratio"},
@@ -45,7 +47,8 @@ def _tiny(Q=4e-6, rough=False, t_end=4e-3, mode="push", feed="layers", prefill=T
 
 
 @pytest.mark.parametrize("rough,feed", [(False, "layers"), (True, "layers"),
-                                        (False, "random"), (True, "random")])
+                                        (False, "random"), (True, "random"),
+                                        (False, "parcels"), (True, "parcels")])
 def test_injected_mass_is_rho0_Q_t(rough, feed):
     """Mass in (present + removed - initial piston) equals rho0 Q t within one layer."""
     sc = _tiny(rough=rough, feed=feed, prefill=feed == "layers")
@@ -63,10 +66,15 @@ def test_injected_mass_is_rho0_Q_t(rough, feed):
     assert inlet.injected_volume() * 1000.0 == pytest.approx(injected, rel=1e-12)
     if feed == "layers":
         assert inlet.n_layers >= 3
-    else:
+    elif feed == "random":
         assert m0 == 0.0 and inlet.n_inserted >= 3 * len(inlet.cells)
         # continuous: behind Q t by less than one particle (cells free up fast enough here)
         assert expected - injected < 1000.0 * 4e-4**3 * (1 + 1e-9)
+    else:
+        parcel = 3 * 3 * 5 * 1000.0 * 4e-4**3   # 3 columns x 5 cells (aperture) x 3 layers
+        assert m0 == 0.0 and inlet.n_inserted >= 3 * len(inlet.cells)
+        assert inlet.n_inserted % 45 == 0
+        assert 0 <= expected - injected < parcel * (1 + 1e-9)
     assert sim.particles.n_solid == n_solid  # walls untouched
 
 
@@ -103,6 +111,70 @@ def test_random_feed_spacing_and_restart():
     assert np.array_equal(sim.particles.x, again.particles.x)
     assert inlet.n_inserted == next(s for s in again.sources
                                     if type(s).__name__ == "ConstantFluxInlet").n_inserted
+
+
+def test_parcel_feed_blocks_spacing_and_restart():
+    """The parcel feed inserts whole blocks (parcel consecutive columns, wrapping across the
+    periodic width, x the aperture x parcel layers) as soon as each is due, never within
+    0.7 dx of other fluid, at places all across the width; a restart from a saved state
+    continues bitwise."""
+    from scipy.spatial import cKDTree
+
+    dx, n = 4e-4, 3
+    sc = _tiny(Q=4e-6, t_end=4e-3, feed="parcels", prefill=False, parcel=n)
+    sim = sc.make_simulation(threads=1)
+    sim.attach()
+    inlet = next(s for s in sim.sources if type(s).__name__ == "ConstantFluxInlet")
+    width = 4.8e-3
+    starts = []
+    L = sim.domain.length
+    while sim.time < 2.9e-3:
+        id_before = int(sim.particles.id.max())
+        sim.run(n_steps=1)
+        ps = sim.particles
+        fl = np.flatnonzero(ps.phase == FLUID)
+        new = fl[ps.id[fl] > id_before]
+        # each parcel goes in as soon as it is due (no bunching): less than one owed
+        assert inlet.Q * sim.time - inlet.n_inserted * dx**3 < n * n * 5 * dx**3 * (1 + 1e-9)
+        if not len(new):
+            continue
+        assert len(new) % (n * n * 5) == 0
+        box = np.where(sim.domain.periodic, L, 1e3)
+        old = np.setdiff1d(fl, new)
+        if len(old):
+            tree = cKDTree(np.mod(ps.x[old] - sim.domain.lo, box), boxsize=box)
+            assert tree.query(np.mod(ps.x[new] - sim.domain.lo, box))[0].min() > 0.7 * dx
+        for blk in np.split(np.sort(new), len(new) // (n * n * 5)):
+            xb = ps.x[blk]
+            cols = np.unique(np.floor(xb[:, 0] / dx + 1e-6).astype(int))
+            assert len(cols) == n
+            # consecutive columns modulo the width (12 columns)
+            assert any(set((c0 + np.arange(n)) % 12) == set(cols) for c0 in cols)
+            assert len(np.unique(np.floor(xb[:, 1] / dx))) == 5      # whole aperture
+            assert np.ptp(xb[:, 2]) == pytest.approx((n - 1) * dx, abs=0.05 * dx)
+            starts.append(xb[0, 0])
+    assert len(starts) >= 4 and np.ptp(starts) > 0.5 * width
+    st = sim.get_state()
+    sim.run(n_steps=30)
+    again = _tiny(Q=4e-6, t_end=4e-3, feed="parcels", prefill=False,
+                  parcel=n).make_simulation(threads=1)
+    again.set_state(st)
+    again.run(n_steps=30)
+    assert np.array_equal(sim.particles.x, again.particles.x)
+    assert inlet.n_inserted == next(s for s in again.sources
+                                    if type(s).__name__ == "ConstantFluxInlet").n_inserted
+
+
+def test_parcel_size_is_validated():
+    from pysph_frac.scene import SceneError
+
+    with pytest.raises(SceneError, match=r"injection\.parcel: must be in \[1, 12\]"):
+        _tiny(feed="parcels", prefill=False, parcel=13)
+    with pytest.raises(SceneError, match=r"injection\.parcel: .* do not fit"):
+        scene_from_dict({**_tiny(feed="parcels", parcel=3).raw,
+                         "fracture": {"width": 4.8e-3, "length": 6e-3, "aperture": 2e-3,
+                                      "buffer": 8e-4},
+                         "injection": {"Q": 4e-6, "feed": "parcels", "parcel": 5}})
 
 
 @pytest.mark.parametrize("mode", ["piston", "push"])
@@ -155,6 +227,8 @@ def test_dry_fracture_costs_no_wall_rows():
 
 # -- regimes of the reduced set-up (examples/reduced_fracture.toml) ---------------------------
 def _reduced_case(tmp_path, Q, t_end):
+    """Run the reduced scene at flux Q; v_sec as the sweep measures it ("window" over the
+    leading front's transit from 0.1 L to 0.6 L, examples/reduced_sweep.toml)."""
     sc = load_scene(EXAMPLES / "reduced_fracture.toml").with_overrides(
         {"injection.Q": Q, "run.t_end": t_end, "output.vtu_every": 0.0,
          "analysis.front_every": 2.5e-4, "output.dir": str(tmp_path)})
@@ -162,25 +236,31 @@ def _reduced_case(tmp_path, Q, t_end):
     sim.run(t_end=t_end)
     times, depths = load_front_csv(tmp_path / "front.csv")
     L = sc.config["fracture"]["length"]
-    v = section_velocities(times, depths, end_depth=0.9 * L)
+    v = section_velocities(times, depths, method="window", start_depth=0.1 * L,
+                           end_depth=0.6 * L)
     b, d = sc.config["fracture"]["aperture"], sc.config["fracture"]["width"]
     return front_statistics(v), Q / (b * d)
 
 
 # Measured values of these cases: docs/fracture_study.md (section "Regimes").
-@pytest.mark.slow
-def test_stable_front_above_critical_flux(tmp_path):
-    """q = 1.125 m/s = 1.58 K_s (the paper's q = 4 m/s): a flat front moving at v = q
-    within 15 %."""
-    st, q = _reduced_case(tmp_path, 8.1e-5, 0.026)
-    assert st.mean == pytest.approx(q, rel=0.15)
-    assert st.std < 0.05 * q
+@pytest.fixture(scope="module")
+def stable_case(tmp_path_factory):
+    """q = 1.125 m/s = 1.58 K_s (the paper's q = 4 m/s)."""
+    return _reduced_case(tmp_path_factory.mktemp("stable"), 8.1e-5, 0.026)
 
 
 @pytest.fixture(scope="module")
 def low_flux_case(tmp_path_factory):
     """q = 0.0113 m/s = 0.016 K_s (the paper's Q = 8e-6, where its sigma_v peaks)."""
-    return _reduced_case(tmp_path_factory.mktemp("low_flux"), 8.1e-7, 0.1)
+    return _reduced_case(tmp_path_factory.mktemp("low_flux"), 8.1e-7, 0.09)
+
+
+@pytest.mark.slow
+def test_stable_front_above_critical_flux(stable_case):
+    """Above Q_crit: a flat front moving at v = q within 15 %."""
+    st, q = stable_case
+    assert st.mean == pytest.approx(q, rel=0.15)
+    assert st.std < 0.05 * q
 
 
 @pytest.mark.slow
@@ -192,14 +272,13 @@ def test_front_outruns_the_flux_below_critical(low_flux_case):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason=(
-    "not reproduced (docs/fracture_study.md): below Q_crit the inlet's start-up sheet falls "
-    "as a flat front, sigma_v = 2e-4 m/s at q = 0.016 K_s (the stable case: 5e-3 m/s)"))
-def test_front_fingers_below_critical(low_flux_case):
-    """Below Q_crit the front is unstable: sigma_v well above the stable case's noise floor
-    (taken as 2 % of v; the stable case measures 0.2 %)."""
+def test_front_is_unstable_below_critical(low_flux_case, stable_case):
+    """Below Q_crit the front is unstable: sigma_v well above the stable front's noise floor
+    (taken as 5 x; the paper's peak is 40 x its floor) and at least 10 % of v (the paper's
+    33 % at this q/K_s)."""
     st, _ = low_flux_case
-    assert st.std > 0.02 * st.mean
+    assert st.std > 5.0 * stable_case[0].std
+    assert st.std > 0.1 * st.mean
 
 
 def _fall_through_outlet(slack_h: float, n_removed: int = 100):
