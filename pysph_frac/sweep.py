@@ -54,7 +54,11 @@ use ``format(v, "g")``).
 
 Each case is run like ``pysph-frac run --resume``: an interrupted case continues from its
 latest checkpoint, and a case whose folder holds ``done.json`` (written atomically when it
-finishes, with its front statistics) is skipped. The base scene's ``[analysis]`` section
+finishes, with its front statistics) is skipped. A done case whose ``run.t_end`` has since
+been raised is extended from its last checkpoint (the same as running it to the new end at
+once); a done case whose other settings changed (the case's overrides, or the base scene
+against the case's ``scene_resolved.toml``) stops the sweep before anything runs, with the
+differences, as its results would no longer be the sweep's. The base scene's ``[analysis]`` section
 makes the scene add a :class:`~pysph_frac.analysis.front.FrontTracker`, which writes
 ``front.csv`` in each case folder.
 
@@ -682,6 +686,44 @@ def load_manifest(out: str | os.PathLike[str]) -> Sweep:
     return sweep_from_dict(raw, source=str(p))
 
 
+def done_case_change(case: Case, d: Path) -> tuple[str, list[str]]:
+    """How a done case in folder ``d`` differs from what the sweep asks of it now.
+
+    Returns ``("same", [])``, ``("extend", [old t_end -> new t_end])`` when only
+    ``run.t_end`` grew (the case can be resumed), or ``("changed", differences)``. The
+    settings compared are the case's resolved scene (``scene_resolved.toml``, written by
+    the scene runner) against the base scene with the case's overrides, or, for a runner
+    that writes no scene, the overrides stored in ``done.json``.
+    """
+    from .scene import load_scene, scene_differences
+
+    stored = d / "scene_resolved.toml"
+    diffs: list[str]
+    if stored.exists():
+        old_toml = stored.read_text(encoding="utf-8")
+        cur = load_scene(case.base).with_overrides(
+            {**case.overrides, "output.dir": str(d)})
+        diffs = scene_differences(old_toml, cur.resolved_toml())
+        t_old = tomllib.loads(old_toml).get("run", {}).get("t_end")
+        t_new = cur.config.get("run", {}).get("t_end")
+    else:
+        info = json.loads((d / DONE).read_text(encoding="utf-8"))
+        old = info.get("overrides") or {}
+        new = _json_clean(dict(case.overrides))
+        diffs = [f"{k}: {json.dumps(old.get(k, '(unset)'))} -> "
+                 f"{json.dumps(new.get(k, '(unset)'))}"
+                 for k in sorted(set(old) | set(new))
+                 if k != "run.t_end" and old.get(k, "(unset)") != new.get(k, "(unset)")]
+        t_old, t_new = old.get("run.t_end"), new.get("run.t_end")
+    if diffs:
+        return "changed", diffs
+    if t_old == t_new or t_old is None or t_new is None:
+        return "same", []
+    if t_new > t_old:
+        return "extend", [f"run.t_end: {t_old} -> {t_new} s"]
+    return "changed", [f"run.t_end: {t_old} -> {t_new} s (the case ran longer than now asked)"]
+
+
 def case_status(out: Path, case: Case) -> str:
     """``"done"`` (done.json), ``"partial"`` (checkpoint, no done.json) or ``"new"``."""
     d = out / case.name
@@ -741,7 +783,14 @@ def run_sweep(sw: Sweep, out: str | os.PathLike[str], threads: int | None = None
     -------
     dict
         Case name -> ``"done"`` (skipped), ``"ran"``, ``"failed"``, or in a dry run / report
-        the current status (``"done"``, ``"partial"``, ``"new"``).
+        the current status (``"done"``, ``"partial"``, ``"new"``; in a dry run also
+        ``"extend"`` or ``"changed"``, see :func:`done_case_change`).
+
+    Raises
+    ------
+    SweepError
+        If a case is invalid, or a done case's settings changed (other than a longer
+        ``run.t_end``); nothing runs then.
 
     Notes
     -----
@@ -772,21 +821,36 @@ def run_sweep(sw: Sweep, out: str | os.PathLike[str], threads: int | None = None
     if dry_run:
         for i, c in enumerate(cases, 1):
             st = case_status(out, c)
+            note = ""
+            if st == "done":
+                kind, what = done_case_change(c, out / c.name)
+                if kind != "same":
+                    st, note = kind, f" ({'; '.join(what)})"
             status[c.name] = st
             over = ", ".join(f"{k} = {v!r}" for k, v in c.overrides.items())
-            say(f"[{i}/{len(cases)}] {c.name}: {st}; {over}")
+            say(f"[{i}/{len(cases)}] {c.name}: {st}{note}; {over}")
         say(f"{len(cases)} case(s) in {out} (dry run: nothing run or written)")
         return status
     if jobs < 1:
         raise ValueError(f"jobs: must be >= 1, got {jobs}")
+    changes = {c.name: done_case_change(c, out / c.name) for c in cases
+               if (out / c.name / DONE).exists()}
+    errs = [f"case {n}: finished with other settings ({'; '.join(d)}); delete its folder "
+            f"{out / n} to run it again, or use another --out"
+            for n, (kind, d) in changes.items() if kind == "changed"]
+    if errs:
+        raise SweepError(sw.source, errs)
     out.mkdir(parents=True, exist_ok=True)
     _write_manifest(sw, out, cases)
     todo = []
     for i, c in enumerate(cases, 1):
-        if (out / c.name / DONE).exists():
+        kind, what = changes.get(c.name, ("new", []))
+        if kind == "same":
             status[c.name] = "done"
             say(f"[{i}/{len(cases)}] {c.name}: done, skipped")
         else:
+            if kind == "extend":
+                say(f"[{i}/{len(cases)}] {c.name}: done, to be extended ({what[0]})")
             todo.append((i, c))
 
     def start(i: int, c: Case, verb: str = "running") -> Path:

@@ -404,6 +404,68 @@ def test_real_scene_runner_and_exact_resume(tmp_path, caplog):
     assert (out / "table1.csv").exists()
 
 
+def test_done_case_is_extended_when_t_end_grows_and_refused_when_changed(tmp_path, caplog):
+    """A longer run.t_end resumes the finished case; any other change of a finished case's
+    settings stops the sweep before anything runs, naming the case and the key."""
+    pytest.importorskip("h5py")
+    caplog.set_level(logging.INFO, logger="pysph_frac")
+    (tmp_path / "tiny.toml").write_text(TINY_FRACTURE)
+    sweep = ('base = "tiny.toml"\n[vary]\n"injection.Q" = [2e-6]\n'
+             '"fracture.roughness" = ["smooth"]\n[overrides]\n"run.t_end" = {t}\n')
+    (tmp_path / "sw.toml").write_text(sweep.format(t=0.001))
+    out = tmp_path / "out"
+    name = "Q=2e-06_roughness=smooth"
+    assert run_sweep(load_sweep(tmp_path / "sw.toml"), out, 1) == {name: "ran"}
+    (tmp_path / "sw.toml").write_text(sweep.format(t=0.0015))
+    sw = load_sweep(tmp_path / "sw.toml")
+    lines = []
+    assert run_sweep(sw, out, 1, dry_run=True, echo=lines.append) == {name: "extend"}
+    assert "run.t_end: 0.001 -> 0.0015 s" in lines[0]
+    assert run_sweep(sw, out, 1, echo=lines.append) == {name: "ran"}
+    assert "resumed from" in (out / name / "run.log").read_text()
+    # the same as running to 1.5 ms at once
+    ref = tmp_path / "ref"
+    assert run_sweep(sw, ref, 1) == {name: "ran"}
+    assert (out / name / FRONT_CSV).read_text() == (ref / name / FRONT_CSV).read_text()
+    done = json.loads((out / name / DONE).read_text())
+    assert done["front"] == json.loads((ref / name / DONE).read_text())["front"]
+    assert run_sweep(sw, out, 1) == {name: "done"}
+
+    # a shorter t_end, or a changed base scene: refused, nothing run or lost
+    before = (out / name / DONE).read_text()
+    (tmp_path / "sw.toml").write_text(sweep.format(t=0.001))
+    with pytest.raises(SweepError, match="ran longer than now asked"):
+        run_sweep(load_sweep(tmp_path / "sw.toml"), out, 1)
+    (tmp_path / "tiny.toml").write_text(TINY_FRACTURE.replace("s_ff = 1.5e-5", "s_ff = 1.6e-5"))
+    with pytest.raises(SweepError) as e:
+        run_sweep(sw, out, 1)
+    assert name in str(e.value) and "force.s_ff: 1.5e-05 -> 1.6e-05" in str(e.value)
+    assert "delete its folder" in str(e.value)
+    assert (out / name / DONE).read_text() == before
+
+
+def test_done_case_with_changed_overrides_is_refused_without_a_stored_scene(tmp_path):
+    """Runners that write no scene: the overrides stored in done.json are compared."""
+    sw = load_sweep(write_sweep(tmp_path))
+    out = tmp_path / "out"
+    run_sweep(sw, out, runner=FakeRunner(), validate=no_validate)
+    grown = load_sweep(write_sweep(tmp_path, SWEEP.replace('"run.t_end" = 2.0',
+                                                            '"run.t_end" = 3.0')))
+    runner = FakeRunner()
+    st = run_sweep(grown, out, runner=runner, validate=no_validate)
+    assert sorted(c for c, _ in runner.calls) == ["Q=4e-06_roughness=D10",
+                                                  "Q=4e-06_roughness=smooth"]
+    assert st["Q=4e-06_roughness=D10"] == "ran" and st["Q=2e-05_roughness=D10"] == "done"
+    changed = load_sweep(write_sweep(tmp_path, SWEEP.replace(
+        '"run.t_end" = 2.0', '"run.t_end" = 3.0').replace('"fracture.hurst" = 0.75',
+                                                          '"fracture.hurst" = 0.8')))
+    runner = FakeRunner()
+    with pytest.raises(SweepError) as e:
+        run_sweep(changed, out, runner=runner, validate=no_validate)
+    assert runner.calls == [] and len(e.value.errors) == 4
+    assert all("fracture.hurst: 0.75 -> 0.8" in m for m in e.value.errors)
+
+
 def test_reduced_fracture_is_compared_at_the_same_specific_discharge(tmp_path):
     """d = 1 cm: Q = 1e-5 m^3/s is the paper's q = 0.5 m/s row (Q = 1e-4 in 10 cm)."""
     text = SWEEP.replace("[4e-6, 2e-5, 1e-4, 5e-4]", "[1e-5]").replace("width = 0.1",
