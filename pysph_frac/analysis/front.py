@@ -335,7 +335,7 @@ def section_velocities(times: Sequence[float] | np.ndarray, depths: np.ndarray,
     r"""Front velocity of every strip, :math:`v_{sec}^i` of Eq 24 [m/s].
 
     The paper defines, per strip, :math:`v_{sec}^i = [z_i(t+\Delta t) - z_i(t)]/\Delta t`
-    between successive samples and averages it "over the run". Three estimators:
+    between successive samples and averages it "over the run". Four estimators:
 
     ``"arrival"`` (default)
         The front-arrival velocity over the measurement window,
@@ -400,7 +400,7 @@ def section_velocities(times: Sequence[float] | np.ndarray, depths: np.ndarray,
         Front depth per strip [m] (NaN: no fluid), e.g. from :func:`load_front_csv`.
     t_start, t_end : float, optional
         Time window [s]; default: all samples.
-    method : {"arrival", "increments", "lsq"}
+    method : {"arrival", "window", "increments", "lsq"}
     start_depth : float, default 0
         Depth [m] where the measurement starts (e.g. below the inlet piston zone).
     end_depth : float, optional
