@@ -233,15 +233,8 @@ def _check(args: argparse.Namespace) -> int:
         d = sim.domain
         print(f"  domain: lo {d.lo.tolist()} m, hi {d.hi.tolist()} m, periodic "
               f"{[bool(p) for p in d.periodic]}")
-        if scene.fracture is not None:
-            hy = scene.fracture["hydraulics"]
-            print(f"  fracture: K_s = {hy['K_s']:.4g} m/s, Q_crit = K_s cos(phi) b d = "
-                  f"{hy['Q_crit']:.4g} m^3/s")
-            if "injection" in scene.config:
-                Q = scene.config["injection"]["Q"]
-                print(f"  injection: Q = {Q:.4g} m^3/s: "
-                      f"{'stable (Q > Q_crit)' if Q > hy['Q_crit'] else 'unstable (Q < Q_crit)'}"
-                      " front expected (Eq 22)")
+        for line in scene.stability_lines():
+            print(f"  {line}")
         for k, v in sim.components().items():
             print(f"  {k}: {v}")
         for e in sim.effects():

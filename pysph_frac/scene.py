@@ -395,6 +395,21 @@ class Scene:
     def n_solid(self) -> int:
         return sum(len(b.positions) for b in self.blocks if b.kind == "solid")
 
+    def stability_lines(self) -> list[str]:
+        """K_s, Q_crit and the expected front regime of a fracture scene (Eqs 22-23), one
+        line each; empty for other scenes.  Printed by ``check`` and logged before a run."""
+        if self.fracture is None:
+            return []
+        hy = self.fracture["hydraulics"]
+        lines = [f"fracture: K_s = {hy['K_s']:.4g} m/s, Q_crit = K_s cos(phi) b d = "
+                 f"{hy['Q_crit']:.4g} m^3/s"]
+        if "injection" in self.config:
+            Q = self.config["injection"]["Q"]
+            lines.append(f"injection: Q = {Q:.4g} m^3/s: "
+                         f"{'stable (Q > Q_crit)' if Q > hy['Q_crit'] else 'unstable (Q < Q_crit)'}"
+                         " front expected (Eq 22)")
+        return lines
+
     def block_counts(self) -> list[tuple[str, str, int]]:
         """(path, shape, particle count) of every block."""
         return [(b.path, b.values["shape"], len(b.positions)) for b in self.blocks]
@@ -485,6 +500,8 @@ class Scene:
                 .build(progress=progress)
         out = self.out_dir
         sim = self.make_simulation()
+        for line in self.stability_lines():
+            log.info("%s", line)
         o = self.config["output"]
         text = self.resolved_toml()
         reps: list[Any] = []
@@ -531,7 +548,7 @@ def default_scene_path() -> Traversable:
 
 
 def load_default_scene() -> Scene:
-    """The built-in default scene (a free droplet under PF surface tension)."""
+    """The built-in default scene (a small fracture infiltration)."""
     res = default_scene_path()
     return loads_scene(res.read_text(encoding="utf-8"), "pysph_frac/scenes/default.toml")
 

@@ -128,6 +128,20 @@ def test_check_default_scene(capsys: pytest.CaptureFixture[str], tmp_path: Path,
     assert list(tmp_path.iterdir()) == []  # check writes nothing
 
 
+def test_run_logs_critical_flux_before_the_first_step(capsys: pytest.CaptureFixture[str],
+                                                     tmp_path: Path,
+                                                     monkeypatch: pytest.MonkeyPatch) -> None:
+    """The issue's "Q_crit printed before the run starts": on the console and in run.log."""
+    monkeypatch.chdir(tmp_path)
+    rc, out, err = run_cli(capsys, "run", "--steps", "2", "--out", "o")
+    assert rc == 0, err
+    log_text = (tmp_path / "o" / "run.log").read_text()
+    line = "Q_crit = K_s cos(phi) b d = 6.056e-05 m^3/s"
+    assert line in log_text and "unstable (Q < Q_crit) front expected" in log_text
+    assert log_text.index(line) < log_text.index("checkpoint_")
+    assert line in out + err
+
+
 # -- a real run -------------------------------------------------------------------------------
 def test_run_tiny(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     scene = write(tmp_path, TINY)
