@@ -58,9 +58,10 @@ finishes, with its front statistics) is skipped. A done case whose ``run.t_end``
 been raised is extended from its last checkpoint (the same as running it to the new end at
 once); a done case whose other settings changed (the case's overrides, or the base scene
 against the case's ``scene_resolved.toml``) stops the sweep before anything runs, with the
-differences, as its results would no longer be the sweep's. The base scene's ``[analysis]`` section
-makes the scene add a :class:`~pysph_frac.analysis.front.FrontTracker`, which writes
-``front.csv`` in each case folder.
+differences, as its results would no longer be the sweep's. The base scene's
+``[analysis]`` section makes the scene add a
+:class:`~pysph_frac.analysis.front.FrontTracker`, which writes ``front.csv`` in each case
+folder.
 
 At the end (or with ``report_only``) :func:`assemble_tables` writes, in the sweep folder,
 ``table1.csv``/``table1.md`` (rows Q; v̄ and σ_v per column, Eq 25), ``table2.csv``/
@@ -585,7 +586,9 @@ def scene_runner(case: Case, out_dir: Path, threads: int | None = None) -> None:
 
 def _case_geometry(case_dir: Path) -> dict[str, float]:
     """Aperture, width, length, inclination of a case from its scene_resolved.toml."""
-    p = case_dir / "scene_resolved.toml"
+    from .scene import RESOLVED_NAME
+
+    p = case_dir / RESOLVED_NAME
     try:
         fr = tomllib.loads(p.read_text(encoding="utf-8")).get("fracture", {})
     except (OSError, tomllib.TOMLDecodeError):
@@ -695,9 +698,9 @@ def done_case_change(case: Case, d: Path) -> tuple[str, list[str]]:
     the scene runner) against the base scene with the case's overrides, or, for a runner
     that writes no scene, the overrides stored in ``done.json``.
     """
-    from .scene import load_scene, scene_differences
+    from .scene import RESOLVED_NAME, load_scene, scene_differences
 
-    stored = d / "scene_resolved.toml"
+    stored = d / RESOLVED_NAME
     diffs: list[str]
     if stored.exists():
         old_toml = stored.read_text(encoding="utf-8")
@@ -818,14 +821,14 @@ def run_sweep(sw: Sweep, out: str | os.PathLike[str], threads: int | None = None
             errs.append(f"case {c.name}: {exc}")
     if errs:
         raise SweepError(sw.source, errs)
+    changes = {c.name: done_case_change(c, out / c.name) for c in cases
+               if (out / c.name / DONE).exists()}
     if dry_run:
         for i, c in enumerate(cases, 1):
-            st = case_status(out, c)
-            note = ""
-            if st == "done":
-                kind, what = done_case_change(c, out / c.name)
-                if kind != "same":
-                    st, note = kind, f" ({'; '.join(what)})"
+            st, note = case_status(out, c), ""
+            kind, what = changes.get(c.name, ("same", []))
+            if kind != "same":
+                st, note = kind, f" ({'; '.join(what)})"
             status[c.name] = st
             over = ", ".join(f"{k} = {v!r}" for k, v in c.overrides.items())
             say(f"[{i}/{len(cases)}] {c.name}: {st}{note}; {over}")
@@ -833,8 +836,6 @@ def run_sweep(sw: Sweep, out: str | os.PathLike[str], threads: int | None = None
         return status
     if jobs < 1:
         raise ValueError(f"jobs: must be >= 1, got {jobs}")
-    changes = {c.name: done_case_change(c, out / c.name) for c in cases
-               if (out / c.name / DONE).exists()}
     errs = [f"case {n}: finished with other settings ({'; '.join(d)}); delete its folder "
             f"{out / n} to run it again, or use another --out"
             for n, (kind, d) in changes.items() if kind == "changed"]
