@@ -267,29 +267,49 @@ def lattice_shear_strength(force: InteractionForce, h: float, spacing: float,
     return {"tau_max": float(np.max(np.abs(tau))), "gamma_range": float(gam.max() - gam.min())}
 
 
-def compressibility(sim: Simulation, interior: float = 0.95) -> dict[str, float]:
+def compressibility(sim: Simulation, surface: float = 0.8) -> dict[str, float]:
     """How weakly compressible the fluid of ``sim`` is now.
 
-    Returned: the median and 99th percentile of |ρ/ρ0 − 1| over all fluid particles and
-    over the *interior* ones (Shepard sum Σ_j V_j W_ij ≥ ``interior``, fluid and solid
-    neighbours: particles whose kernel support is filled), and the Mach number
-    v_max/c.  Summation density (Eq 6) puts every particle at a free surface below ρ0
-    (its support is cut), by 20-50 %, whatever the compressibility; the interior
-    statistic measures the compression itself.
-    """
-    from . import _core
+    Returned: the median and 99th percentile of |ρ/ρ0 − 1| over all free fluid
+    particles and over the *interior* ones, and the Mach number v_max/c.
 
+    Summation density (Eq 6) puts every particle within h of a free surface below ρ0
+    (its support is cut), by up to 50 %, whatever the compressibility, and no
+    single-particle sum tells a cut support from an expanded one.  The interior is
+    therefore geometric: a particle is at a free surface when it has fewer than
+    ``surface`` × (the lattice count) neighbours within h, fluid and solid together,
+    and interior when no surface particle lies within h of it.  Particles held by an
+    inlet (its kinematic zone) are boundary particles, not free fluid, and are left
+    out of every statistic.
+    """
     ps, fl = sim.particles, sim.nlist.fluid
-    f = sim.fluid_idx
+    held = np.zeros(len(ps), dtype=bool)
+    for src in sim.sources:
+        if hasattr(src, "in_piston"):
+            held |= src.in_piston(sim)
+    free = ~held[fl.query]
+    f = fl.query[free]
+    empty = {"p99_all": 0.0, "median_all": 0.0, "p99_interior": 0.0,
+             "median_interior": 0.0, "interior_fraction": 0.0, "mach": 0.0}
     if len(f) == 0:
-        return {"p99_all": 0.0, "median_all": 0.0, "p99_interior": 0.0,
-                "median_interior": 0.0, "interior_fraction": 0.0, "mach": 0.0}
-    vol = ps.m / ps.rho
-    shep = np.zeros(len(ps))
-    _core.summation_density(ps.x, vol, fl.query, fl.offsets, fl.nbrs, sim.ckernel,
-                            sim.domain.cbox, shep, None, True, sim.n_threads)
+        return empty
+    h = sim.kernel.h
+    rows = np.repeat(np.arange(len(fl.query)), np.diff(fl.offsets))
+    d = sim.domain.minimum_image(ps.x[fl.nbrs] - ps.x[fl.query[rows]])
+    near = np.einsum("ij,ij->i", d, d) < h * h
+    count = np.bincount(rows[near], minlength=len(fl.query))
+    n = int(math.ceil(h / sim.dx))
+    g = np.arange(-n, n + 1) * sim.dx
+    lattice = int(np.sum(g[:, None, None] ** 2 + g[None, :, None] ** 2 + g[None, None, :] ** 2
+                         < h * h)) - 1
+    at_surface = np.zeros(len(ps), dtype=bool)
+    at_surface[fl.query] = count < surface * lattice
+    # interior: no surface particle (itself included) within h
+    touched = np.zeros(len(fl.query), dtype=bool)
+    touched[rows[near & at_surface[fl.nbrs]]] = True
+    inner_row = ~touched & ~at_surface[fl.query]
     dev = np.abs(ps.rho[f] / sim.eos.rho0 - 1.0)
-    inner = shep[f] >= interior
+    inner = inner_row[free]
     d_in = dev[inner] if inner.any() else np.zeros(1)
     vmax = float(np.sqrt(np.max(np.einsum("ij,ij->i", ps.v[f], ps.v[f]))))
     return {"p99_all": float(np.percentile(dev, 99)), "median_all": float(np.median(dev)),

@@ -263,6 +263,10 @@ _INJECTION = (
           "flow (feed = 'parcels')", default=4, kind="int", low=1),
     Param("prefill", "", "fill the inlet buffer with fluid at t = 0 (false: start empty)",
           default=True, kind="bool"),
+    Param("hold", "m", "depth below the insertion plane in which 'push' holds every particle"
+          " at q, fast or slow (keeps the insertion plane's free surface from snapping onto "
+          "the fluid below); None: h for feed = 'layers', 0 for the other feeds (their "
+          "parcels and particles fall free)", default=None, low=0.0, allow_none=True),
     Param("outlet_slack", "m", "particles past the outlet plane are removed at the next "
           "neighbour-list rebuild, or at once when one is this far past it (0: always at "
           "once); None: h", default=None, low=0.0, allow_none=True),
@@ -780,7 +784,9 @@ def _fracture(cfg: dict[str, Any], dx: float, h: float, errors: list[str]
                                               inj["mode"],
                                               h if inj["outlet_slack"] is None
                                               else inj["outlet_slack"],
-                                              inj["feed"], inj["prefill"], inj["parcel"])
+                                              inj["feed"], inj["prefill"], inj["parcel"],
+                                              (h if inj["feed"] == "layers" else 0.0)
+                                              if inj["hold"] is None else inj["hold"])
         except ValueError as exc:
             errors.append(str(exc) if str(exc).startswith("injection") else f"injection: {exc}")
             return None

@@ -62,12 +62,23 @@ class ConstantFluxInlet:
         a kernel size is a drop (slug) bridging both walls, the way a dripping line
         source feeds a fracture.
     parcel : edge of a parcel in lattice cells (``feed = "parcels"`` only), >= 1.
+    hold : depth below the insertion plane [m] in which ``mode = "push"`` holds every
+        particle at the inlet velocity, not only the slow ones (default 0).  The
+        insertion plane is a free surface of freshly inserted lattice layers, whose
+        summation density is low (about 0.66 rho0 at N = 90), so the EOS puts them
+        under a tension of the order of rho0 c^2/gamma; left free, the top layers snap
+        onto the column below at ~1500 m/s^2 and send the start-up's fastest particles
+        (1.4-2.6 m/s at c = 2.5 m/s) down the fracture.  A held layer of one kernel
+        support (the scene's default for the "layers" feed) keeps the free fluid below
+        out of the insertion plane's reach.  The "random" and "parcels" feeds insert
+        particles and blocks that must fall free of the plane, and default to 0.
     prefill : fill the piston zone with lattice layers at t = 0 (default True); False
         starts with an empty inlet, so that all the fluid in the fracture was injected.
     mode : "push" (default) holds a piston-zone particle at the inlet velocity only
         while it moves slower than q along the flow: the inlet pushes but never
         pulls, like a supply at atmospheric pressure, so fluid below may fall
-        faster than q and desaturate.  "piston": the zone moves rigidly at q; a
+        faster than q and desaturate.  Within ``hold`` of the insertion plane every
+        particle is held, fast or slow (see ``hold``).  "piston": the zone moves rigidly at q; a
         saturated column then hangs from it under tension (the EOS and the
         cohesion sustain it) and cannot move faster than q.
     """
@@ -78,7 +89,7 @@ class ConstantFluxInlet:
                  flow_axis: int, top: float, release: float, dx: float, mass: float,
                  flow_sign: int = -1, rho0: float = 1000.0, jitter: float = 0.1,
                  seed: int = 0, mode: str = "push", feed: str = "layers",
-                 prefill: bool = True, parcel: int = 4) -> None:
+                 prefill: bool = True, parcel: int = 4, hold: float = 0.0) -> None:
         if not Q > 0:
             raise ValueError(f"injection.Q: must be > 0 m^3/s, got {Q}")
         self.Q = float(Q)
@@ -105,6 +116,9 @@ class ConstantFluxInlet:
             raise ValueError(f"injection.feed: must be one of {FEEDS}, got {feed!r}")
         self.feed = feed
         self.prefill = bool(prefill)
+        if not (math.isfinite(hold) and hold >= 0):
+            raise ValueError(f"injection.hold: must be a finite depth >= 0 m, got {hold}")
+        self.hold = float(hold)
         # columns: the cells grouped by their coordinate along the first cross axis,
         # in increasing order (periodic neighbours wrap around)
         xs, self._col_of = np.unique(np.round(self.cells[:, 0] / self.dx, 6),
@@ -171,7 +185,8 @@ class ConstantFluxInlet:
             # a pushing (not pulling) inlet: only particles slower than q along the
             # flow are held at the inlet velocity; faster ones move freely
             along = ps.v[:, self.flow_axis] * self.flow_sign
-            pis &= along < self.q_cells
+            depth = (ps.x[:, self.flow_axis] - self.top) * self.flow_sign
+            pis &= (along < self.q_cells) | (depth < self.hold)
         ps.v[pis] = v
         ps.vest[pis] = v
         ps.a[pis] = 0.0

@@ -198,6 +198,36 @@ def test_inlet_zone_moves_at_least_at_the_inlet_speed_and_releases(mode):
     assert np.any(np.abs(ps.v[released, 2] - inlet.velocity[2]) > 1e-6)
 
 
+def _start_up_speed(hold):
+    from pysph_frac.scene import load_default_scene
+    sc = load_default_scene().with_overrides({"output.vtu_every": 0.0, "injection.hold": hold})
+    sim = sc.make_simulation(threads=1)
+    inlet = next(s for s in sim.sources if type(s).__name__ == "ConstantFluxInlet")
+    vmax = 0.0
+    for t in (1e-3, 2e-3):
+        sim.run(t_end=t)
+        vmax = max(vmax, float(np.linalg.norm(sim.particles.v[sim.fluid_idx], axis=1).max()))
+    return vmax, inlet
+
+
+def test_inlet_hold_keeps_the_insertion_plane_from_snapping():
+    """Fresh lattice layers at the insertion plane have a cut support (rho ~ 0.66 rho0), so
+    the EOS puts them under tension; free, they snap onto the column at ~1500 m/s^2.  The
+    default hold (one h, held at q) keeps the start-up's speeds near q + g t."""
+    vmax, inlet = _start_up_speed(None)
+    assert inlet.hold == pytest.approx(load_scene_h())
+    q = inlet.q_cells
+    assert vmax < 2 * q            # measured 0.71 m/s with q = 0.5 m/s
+    vmax0, inlet0 = _start_up_speed(0.0)
+    assert inlet0.hold == 0.0
+    assert vmax0 > 2 * q           # measured 1.66 m/s without the hold
+
+
+def load_scene_h():
+    from pysph_frac.scene import load_default_scene
+    return load_default_scene().h
+
+
 def test_rough_fracture_walls_and_hurst():
     """Walls are mated offset copies; the generated surface has the requested Hurst exponent."""
     dx = 2e-4

@@ -190,3 +190,36 @@ def test_free_drops_round_up_and_obey_laplace():
     assert r9["sigma"] < r11["sigma"] < LIQ["sigma"]
     assert r11["sigma"] == pytest.approx(LIQ["sigma"], rel=0.2)
     assert r9["com_drift"] < 1e-3 * LIQ["dx"]
+
+
+def _block(n, mass_factor=1.0):
+    dx = 4e-4
+    x = pf.geometry.box_lattice([0, 0, 0], [n * dx] * 3, dx)
+    ps = pf.ParticleSet()
+    ps.add(x, 1000.0 * dx**3 * mass_factor, pf.particles.FLUID)
+    dom = pf.Domain(lo=[-10 * dx] * 3, hi=[(n + 10) * dx] * 3)
+    sim = pf.Simulation(ps, dom, pf.WendlandC2(h=support_from_n(dx, 90.0)),
+                        pf.Tait(rho0=1000.0, c=2.5), dx=dx, n_threads=1)
+    sim.attach()
+    sim.update_density()
+    return sim
+
+
+@pytest.mark.parametrize("mass_factor", [1.0, 1.05])
+def test_compressibility_sees_compression_not_cut_supports(mass_factor):
+    """A lattice cube at rest, 20^3 cells, N = 90: every particle within h of its faces has
+    a cut support (summation density down to ~0.3 rho0), yet the interior sits at the
+    lattice sum dx^3 sum W; with 5 % more mass per particle it is 5 % denser."""
+    from pysph_frac.liquid import compressibility
+
+    sim = _block(20, mass_factor)
+    dx, h = 4e-4, sim.kernel.h
+    g = np.arange(-5, 6) * dx
+    r = np.sqrt(g[:, None, None] ** 2 + g[None, :, None] ** 2 + g[None, None, :] ** 2)
+    lattice = dx**3 * float(np.sum(sim.kernel.w(np.minimum(r, h)) * (r < h)))
+    c = compressibility(sim)
+    assert c["p99_all"] > 0.3                       # the faces: cut supports
+    assert 0.02 < c["interior_fraction"] < 0.3     # a core more than h from every face
+    assert c["p99_interior"] == pytest.approx(abs(mass_factor * lattice - 1), abs=1e-9)
+    assert c["median_interior"] == pytest.approx(abs(mass_factor * lattice - 1), abs=1e-9)
+    assert c["mach"] == 0.0
