@@ -707,11 +707,14 @@ WATER_GLASS: dict[str, Any] = {
     "ratios": (0.6, 0.7, 0.8),
 }
 
-#: The same at dx = 4e-4 m (the reduced fracture scenes).
+#: The same at dx = 4e-4 m (the default and reduced fracture scenes), with c = 5 m/s:
+#: the sound speed that keeps the fracture flows weakly compressible (docs/liquid.md).
+#: sigma depends on c (part of it is the EOS tension of the surface layer): at
+#: c = 2.5 m/s the same sigma takes s_ff = 1.103e-4 N (0.0739 +- 0.0013 N/m).
 WATER_GLASS_COARSE: dict[str, Any] = {
-    "force": "smooth", "dx": 4e-4, "n_neighbours": 90.0, "c": 2.5,
-    "s_ff": 1.103e-4, "s_sf": 8.38e-5,
-    "sigma": 0.0739, "sigma_err": 0.0013, "theta": math.nan, "theta_err": math.nan,
+    "force": "smooth", "dx": 4e-4, "n_neighbours": 90.0, "c": 5.0,
+    "s_ff": 6.5e-5, "s_sf": 4.94e-5,
+    "sigma": 0.0744, "sigma_err": 0.0024, "theta": math.nan, "theta_err": math.nan,
     "ratios": (0.6, 0.7, 0.8),
 }
 

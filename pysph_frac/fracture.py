@@ -127,14 +127,15 @@ def make_inlet_outlet(spec: FractureSpec, field: HeightField, Q: float, dx: floa
                       z_top: float, rho0: float, jitter: float = 0.1, seed: int = 0,
                       piston: float | None = None, mode: str = "push",
                       outlet_slack: float = 0.0, feed: str = "layers",
-                      prefill: bool = True, parcel: int = 4, hold: float = 0.0
-                      ) -> tuple[ConstantFluxInlet, Outlet]:
+                      prefill: bool = True, parcel: int = 4, hold: float = 0.0,
+                      relax: bool = False) -> tuple[ConstantFluxInlet, Outlet]:
     """Inlet at the top of the buffer and the outlet at z = -L.
 
     ``piston`` [m]: length of the kinematic zone below the insertion plane (None:
     the whole buffer, down to the fracture top z = 0; 0: particles are free as soon
     as the next layer is inserted, one dx below).  ``outlet_slack`` [m]: see
-    :class:`pysph_frac.sources.Outlet`.  ``feed``, ``prefill``, ``parcel``, ``hold``: see
+    :class:`pysph_frac.sources.Outlet`.  ``feed``, ``prefill``, ``parcel``, ``hold``,
+    ``relax``: see
     :class:`pysph_frac.sources.ConstantFluxInlet`.
     """
     cells = inlet_cells(field, spec, dx, 0.0)
@@ -143,7 +144,7 @@ def make_inlet_outlet(spec: FractureSpec, field: HeightField, Q: float, dx: floa
     inlet = ConstantFluxInlet(Q, cells, (0, 1), 2, top=top, release=release, dx=dx,
                               mass=mass, flow_sign=-1, rho0=rho0, jitter=jitter, seed=seed,
                               mode=mode, feed=feed, prefill=prefill, parcel=parcel,
-                              hold=hold)
+                              hold=hold, relax=relax)
     return inlet, Outlet(2, -spec.length, flow_sign=-1, slack=outlet_slack)
 
 

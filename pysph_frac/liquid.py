@@ -271,7 +271,10 @@ def compressibility(sim: Simulation, surface: float = 0.8) -> dict[str, float]:
     """How weakly compressible the fluid of ``sim`` is now.
 
     Returned: the median and 99th percentile of |ρ/ρ0 − 1| over all free fluid
-    particles and over the *interior* ones, and the Mach number v_max/c.
+    particles and over the *interior* ones, the 99th percentile of the compression
+    max(ρ/ρ0 − 1, 0) over all free fluid (a cut support only lowers ρ, so this side
+    reads the same with or without an interior: thin rivulets and drops have none),
+    and the Mach number v_max/c.
 
     Summation density (Eq 6) puts every particle within h of a free surface below ρ0
     (its support is cut), by up to 50 %, whatever the compressibility, and no
@@ -290,7 +293,8 @@ def compressibility(sim: Simulation, surface: float = 0.8) -> dict[str, float]:
     free = ~held[fl.query]
     f = fl.query[free]
     empty = {"p99_all": 0.0, "median_all": 0.0, "p99_interior": 0.0,
-             "median_interior": 0.0, "interior_fraction": 0.0, "mach": 0.0}
+             "median_interior": 0.0, "interior_fraction": 0.0, "p99_compression": 0.0,
+             "mach": 0.0}
     if len(f) == 0:
         return empty
     h = sim.kernel.h
@@ -308,11 +312,14 @@ def compressibility(sim: Simulation, surface: float = 0.8) -> dict[str, float]:
     touched = np.zeros(len(fl.query), dtype=bool)
     touched[rows[near & at_surface[fl.nbrs]]] = True
     inner_row = ~touched & ~at_surface[fl.query]
-    dev = np.abs(ps.rho[f] / sim.eos.rho0 - 1.0)
+    signed = ps.rho[f] / sim.eos.rho0 - 1.0
+    dev = np.abs(signed)
     inner = inner_row[free]
     d_in = dev[inner] if inner.any() else np.zeros(1)
     vmax = float(np.sqrt(np.max(np.einsum("ij,ij->i", ps.v[f], ps.v[f]))))
     return {"p99_all": float(np.percentile(dev, 99)), "median_all": float(np.median(dev)),
             "p99_interior": float(np.percentile(d_in, 99)),
             "median_interior": float(np.median(d_in)),
-            "interior_fraction": float(inner.mean()), "mach": vmax / sim.eos.c}
+            "interior_fraction": float(inner.mean()),
+            "p99_compression": float(np.percentile(np.maximum(signed, 0.0), 99)),
+            "mach": vmax / sim.eos.c}

@@ -267,6 +267,8 @@ _INJECTION = (
           " at q, fast or slow (keeps the insertion plane's free surface from snapping onto "
           "the fluid below); None: h for feed = 'layers', 0 for the other feeds (their "
           "parcels and particles fall free)", default=None, low=0.0, allow_none=True),
+    Param("relax_parcels", "", "insert parcels relaxed once between flat walls (true) or as "
+          "lattice blocks, which snap when released (false)", default=True, kind="bool"),
     Param("outlet_slack", "m", "particles past the outlet plane are removed at the next "
           "neighbour-list rebuild, or at once when one is this far past it (0: always at "
           "once); None: h", default=None, low=0.0, allow_none=True),
@@ -786,7 +788,8 @@ def _fracture(cfg: dict[str, Any], dx: float, h: float, errors: list[str]
                                               else inj["outlet_slack"],
                                               inj["feed"], inj["prefill"], inj["parcel"],
                                               (h if inj["feed"] == "layers" else 0.0)
-                                              if inj["hold"] is None else inj["hold"])
+                                              if inj["hold"] is None else inj["hold"],
+                                              inj["relax_parcels"])
         except ValueError as exc:
             errors.append(str(exc) if str(exc).startswith("injection") else f"injection: {exc}")
             return None

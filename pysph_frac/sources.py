@@ -62,6 +62,14 @@ class ConstantFluxInlet:
         a kernel size is a drop (slug) bridging both walls, the way a dripping line
         source feeds a fracture.
     parcel : edge of a parcel in lattice cells (``feed = "parcels"`` only), >= 1.
+    relax : insert relaxed parcels (``feed = "parcels"``; default False here, True in
+        scenes).  A lattice block has a cut support on every face, so the EOS puts its
+        surface under a tension of order rho0 c^2/gamma and the released block snaps
+        at speeds of about 0.3 c.  With ``relax`` the first insertion relaxes one parcel
+        between flat walls of the aperture, without gravity, under a heavy viscosity
+        (:func:`relaxed_parcel_shift`), and every parcel is then inserted as the lattice
+        block plus that displacement field.  It is recomputed, identically, after a
+        restart.
     hold : depth below the insertion plane [m] in which ``mode = "push"`` holds every
         particle at the inlet velocity, not only the slow ones (default 0).  The
         insertion plane is a free surface of freshly inserted lattice layers, whose
@@ -89,7 +97,8 @@ class ConstantFluxInlet:
                  flow_axis: int, top: float, release: float, dx: float, mass: float,
                  flow_sign: int = -1, rho0: float = 1000.0, jitter: float = 0.1,
                  seed: int = 0, mode: str = "push", feed: str = "layers",
-                 prefill: bool = True, parcel: int = 4, hold: float = 0.0) -> None:
+                 prefill: bool = True, parcel: int = 4, hold: float = 0.0,
+                 relax: bool = False) -> None:
         if not Q > 0:
             raise ValueError(f"injection.Q: must be > 0 m^3/s, got {Q}")
         self.Q = float(Q)
@@ -119,6 +128,8 @@ class ConstantFluxInlet:
         if not (math.isfinite(hold) and hold >= 0):
             raise ValueError(f"injection.hold: must be a finite depth >= 0 m, got {hold}")
         self.hold = float(hold)
+        self.relax = bool(relax)
+        self._shift: np.ndarray | None = None   # (parcel, aperture cells, parcel, 3) [m]
         # columns: the cells grouped by their coordinate along the first cross axis,
         # in increasing order (periodic neighbours wrap around)
         xs, self._col_of = np.unique(np.round(self.cells[:, 0] / self.dx, 6),
@@ -281,7 +292,8 @@ class ConstantFluxInlet:
                 break  # the inlet is full: the volume owed is carried over
             # keyed by the count so far: a restart draws the same places
             rng = np.random.default_rng([self.seed, self.n_inserted, 2**29])
-            cells = self.parcel_cells(int(rng.choice(starts)))
+            start_col = int(rng.choice(starts))
+            cells = self.parcel_cells(start_col)
             size = n * len(cells)
             if owed < size * self.dx**3 * (1 - 1e-9):
                 break
@@ -290,7 +302,10 @@ class ConstantFluxInlet:
             x[:, ax[1]] = np.tile(self.cells[cells, 1], n)
             x[:, self.flow_axis] = self.top + self.flow_sign * self.dx * np.repeat(
                 np.arange(n), len(cells))
-            if self.jitter > 0:
+            shift = self._parcel_shift(sim, cells, start_col)
+            if shift is not None:
+                x += shift        # relaxed: the random places are the seed noise
+            elif self.jitter > 0:
                 x[:, ax] += rng.uniform(-self.jitter, self.jitter, (size, 2)) * self.dx
             placed.append(x)
             self.n_inserted += size
@@ -300,12 +315,89 @@ class ConstantFluxInlet:
             sim.particles.add(np.concatenate(placed), self.mass, FLUID, v, self.rho0)
             sim.particles_changed()
 
+    def _parcel_shift(self, sim: Any, cells: np.ndarray, start: int) -> np.ndarray | None:
+        """Displacements [m] of the parcel's particles (ordered as inserted) from their
+        lattice places, or None without ``relax`` or where the columns differ in size."""
+        if not self.relax:
+            return None
+        counts = np.bincount(self._col_of[cells], minlength=self.n_columns)
+        nb = int(counts[counts > 0].min())
+        if np.any(counts[counts > 0] != nb):
+            return None
+        if self._shift is None or self._shift.shape[1] != nb:
+            self._shift = relaxed_parcel_shift(sim, self.parcel, nb, self.dx,
+                                               self.cross_axes, self.flow_axis,
+                                               self.flow_sign)
+        col = (self._col_of[cells] - start) % self.n_columns          # column rank in the parcel
+        yrank = np.empty(len(cells), dtype=int)                         # rank across the aperture
+        for c in np.unique(col):
+            sel = np.flatnonzero(col == c)
+            yrank[sel[np.argsort(self.cells[cells[sel], 1])]] = np.arange(len(sel))
+        layer = np.repeat(np.arange(self.parcel), len(cells))
+        return self._shift[layer, np.tile(col, self.parcel), np.tile(yrank, self.parcel)]
+
     def state(self) -> dict[str, Any]:
         return {"n_layers": self.n_layers, "n_inserted": self.n_inserted}
 
     def restore(self, st: dict[str, Any]) -> None:
         self.n_layers = int(st.get("n_layers", self.n_layers))
         self.n_inserted = int(st.get("n_inserted", self.n_inserted))
+
+
+def relaxed_parcel_shift(sim: Any, n: int, nb: int, dx: float, cross_axes: tuple[int, int],
+                         flow_axis: int, flow_sign: int, mu: float = 0.3,
+                         t_relax: float = 0.01) -> np.ndarray:
+    """Relax one parcel (n columns x nb cells across the aperture x n layers, a lattice
+    block) between two flat walls nb dx apart, periodic along the wall, without gravity,
+    with the kernel, EOS, pairwise force and wall of ``sim`` and viscosity ``mu``
+    [Pa s] for ``t_relax`` [s].  At 0.3 Pa s a 1.6 mm parcel is overdamped (viscous
+    time rho L^2/mu = 9 ms against a capillary period of 7 ms; at 0.05 Pa s it rings and
+    is still moving at 0.09 m/s after 30 ms), and after 10 ms it moves at 0.02 m/s.  Returns
+    the displacements [m] from the lattice places, shape (n, n, nb, 3), indexed by
+    (layer along the flow, column, cell across the aperture), with the parcel's centre
+    of mass kept.  Deterministic: the same inputs give the same field."""
+    from .domain import Domain
+    from .geometry import n_wall_layers, parallel_plates
+    from .particles import SOLID, ParticleSet
+    from .simulation import Simulation
+
+    h = sim.kernel.h
+    layers = n_wall_layers(h, dx)
+    cells = n + 3 * int(math.ceil(h / dx)) + 2
+    cells += (cells - n) % 2      # the block on the walls' registry, (k + 1/2) dx, as in a fracture
+    span = cells * dx
+    b = nb * dx
+    # local frame: x = first cross axis (columns), y = aperture, z = flow
+    solid, _, _ = parallel_plates([0.0, 0.0, 0.0], [span, b, span], dx, b, 1, layers,
+                                  center=0.5 * b)
+    lay, colm, cell = np.meshgrid(np.arange(n), np.arange(n), np.arange(nb), indexing="ij")
+    o = 0.5 * (span - n * dx)
+    lattice = np.stack([o + (colm + 0.5) * dx, (cell + 0.5) * dx,
+                        0.5 * span + (0.5 * (n - 1) - lay) * dx], axis=-1)
+    ps = ParticleSet()
+    ps.add(lattice.reshape(-1, 3), sim.particles.m[sim.fluid_idx[0]] if len(sim.fluid_idx)
+           else sim.eos.rho0 * dx**3, FLUID, rho=sim.eos.rho0)
+    ps.add(solid, sim.eos.rho0 * dx**3, SOLID, rho=sim.eos.rho0)
+    pad = (layers + 1) * dx + h
+    dom = Domain([0.0, -pad, 0.0], [span, b + pad, span], [True, False, True])
+
+    def clone(c: Any) -> Any:
+        return None if c is None else type(c)(**c.parameters())
+
+    mini = Simulation(ps, dom, clone(sim.kernel), clone(sim.eos), mu=mu, force=clone(sim.force),
+                      wall=clone(sim.wall), n_threads=sim.n_threads, dx=dx)
+    mini.run(t_end=t_relax)
+    f = mini.particles.phase == FLUID
+    relaxed_parcel_shift.last_vmax = float(np.abs(mini.particles.v[f]).max())
+    xr = mini.particles.x[f][np.argsort(mini.particles.id[f])]  # back to the lattice order
+    d = mini.domain.minimum_image(xr - lattice.reshape(-1, 3))
+    d -= d.mean(axis=0)
+    local = d.reshape(n, n, nb, 3)
+    out = np.empty_like(local)
+    out[..., cross_axes[0]] = local[..., 0]
+    out[..., cross_axes[1]] = local[..., 1]
+    out[..., flow_axis] = -flow_sign * local[..., 2]  # local layers run towards -z
+    return out
 
 
 class Outlet:

@@ -29,7 +29,7 @@ def test_paper_critical_flux():
 
 
 def _tiny(Q=4e-6, rough=False, t_end=4e-3, mode="push", feed="layers", prefill=True,
-          parcel=3):
+          parcel=3, relax=False):
     d = {
         "run": {"name": "tiny", "t_end": t_end},
         "output": {"vtu_every": 0.0},
@@ -38,7 +38,7 @@ def _tiny(Q=4e-6, rough=False, t_end=4e-3, mode="push", feed="layers", prefill=T
                      "roughness": "self_affine" if rough else "smooth",
                      "rough_D": 4e-3 if rough else 0.0},
         "injection": {"Q": Q, "mode": mode, "feed": feed, "prefill": prefill,
-                      "parcel": parcel},
+                      "parcel": parcel, "relax_parcels": relax},
         "eos": {"c": 2.5},
         "force": {"model": "shigorina2019", "s_ff": 2.73e-5, "s_sf": 1.885e-5},
         "wall": {"model": "proximity_ratio"},
@@ -165,6 +165,38 @@ def test_parcel_feed_blocks_spacing_and_restart():
                                     if type(s).__name__ == "ConstantFluxInlet").n_inserted
 
 
+@pytest.mark.parametrize("rough", [False, True])
+def test_relaxed_parcels_do_not_snap(rough):
+    """A lattice parcel has a cut support on every face and snaps when it is released
+    (speeds ~0.3 c); a relaxed parcel is the lattice block plus one displacement field,
+    the same for every parcel, and keeps the block's mass and centre of mass."""
+    def first_parcel(relax):
+        sc = _tiny(Q=4e-6, rough=rough, feed="parcels", prefill=False, parcel=4, relax=relax)
+        d = sc.raw
+        d["fracture"]["g"] = 0.0
+        sim = scene_from_dict(d).make_simulation(threads=1)
+        inlet = next(s for s in sim.sources if type(s).__name__ == "ConstantFluxInlet")
+        inlet.release = inlet.top + 1.0           # no kinematic zone: free as soon as it is in
+        while inlet.n_inserted == 0:
+            sim.run(n_steps=1)
+        f = sim.fluid_idx
+        x0 = sim.particles.x[f].mean(axis=0)
+        sim.run(t_end=sim.time + 1e-3)
+        v = np.linalg.norm(sim.particles.v[sim.fluid_idx] - inlet.velocity, axis=1).max()
+        return inlet, x0, v, sim
+
+    inlet_l, x_l, v_lattice, _ = first_parcel(False)
+    inlet_r, x_r, v_relaxed, sim = first_parcel(True)
+    assert inlet_l._shift is None and inlet_r._shift.shape == (4, 4, 5, 3)
+    assert np.allclose(inlet_r._shift.reshape(-1, 3).mean(axis=0), 0.0, atol=1e-12)
+    assert inlet_r.n_inserted == inlet_l.n_inserted == 80
+    c = sim.eos.c
+    assert v_lattice > 0.1 * c
+    # measured (paper settings, c = 2.5 m/s): 0.83 / 0.76 m/s against 0.13 / 0.17 m/s; what
+    # is left is the pull of the walls' upper end, which a parcel at the inlet sees
+    assert v_relaxed < 0.3 * v_lattice, (v_relaxed, v_lattice)
+
+
 def test_parcel_size_is_validated():
     from pysph_frac.scene import SceneError
 
@@ -199,8 +231,10 @@ def test_inlet_zone_moves_at_least_at_the_inlet_speed_and_releases(mode):
 
 
 def _start_up_speed(hold):
-    from pysph_frac.scene import load_default_scene
-    sc = load_default_scene().with_overrides({"output.vtu_every": 0.0, "injection.hold": hold})
+    path = EXAMPLES / "paper" / "default_paper.toml"
+    if not path.exists():
+        pytest.skip("examples/ not available")
+    sc = load_scene(path).with_overrides({"output.vtu_every": 0.0, "injection.hold": hold})
     sim = sc.make_simulation(threads=1)
     inlet = next(s for s in sim.sources if type(s).__name__ == "ConstantFluxInlet")
     vmax = 0.0
@@ -213,19 +247,15 @@ def _start_up_speed(hold):
 def test_inlet_hold_keeps_the_insertion_plane_from_snapping():
     """Fresh lattice layers at the insertion plane have a cut support (rho ~ 0.66 rho0), so
     the EOS puts them under tension; free, they snap onto the column at ~1500 m/s^2.  The
-    default hold (one h, held at q) keeps the start-up's speeds near q + g t."""
+    default hold (one h, held at q) keeps the start-up's speeds near q + g t (the default
+    scene with the paper's settings, c = 2.5 m/s)."""
     vmax, inlet = _start_up_speed(None)
-    assert inlet.hold == pytest.approx(load_scene_h())
+    assert inlet.hold == pytest.approx(load_scene(EXAMPLES / "paper" / "default_paper.toml").h)
     q = inlet.q_cells
     assert vmax < 2 * q            # measured 0.71 m/s with q = 0.5 m/s
     vmax0, inlet0 = _start_up_speed(0.0)
     assert inlet0.hold == 0.0
     assert vmax0 > 2 * q           # measured 1.66 m/s without the hold
-
-
-def load_scene_h():
-    from pysph_frac.scene import load_default_scene
-    return load_default_scene().h
 
 
 def test_rough_fracture_walls_and_hurst():

@@ -223,3 +223,27 @@ def test_compressibility_sees_compression_not_cut_supports(mass_factor):
     assert c["p99_interior"] == pytest.approx(abs(mass_factor * lattice - 1), abs=1e-9)
     assert c["median_interior"] == pytest.approx(abs(mass_factor * lattice - 1), abs=1e-9)
     assert c["mach"] == 0.0
+
+
+@pytest.mark.slow
+def test_default_scene_is_weakly_compressible_after_the_start_up():
+    """The built-in scene (liquid settings, c = 5 m/s): from 15 ms on, the interior
+    |rho/rho0 - 1| has its 99th percentile within 3 % and v_max/c stays within 0.3
+    (measured: <= 2.8 % and <= 0.24 at 2.5 ms samples; c = 2.5 m/s gives up to 5.5 %
+    and 0.38)."""
+    from pysph_frac.liquid import compressibility
+    from pysph_frac.scene import load_default_scene
+
+    sc = load_default_scene().with_overrides({"output.vtu_every": 0.0})
+    sim = sc.make_simulation(threads=2)
+    rows = []
+    t = 0.0
+    while t < sc.t_end - 1e-12:
+        t += 2.5e-3
+        sim.run(t_end=t)
+        rows.append((t, compressibility(sim)))
+    late = [c for t, c in rows if t >= 0.015 - 1e-12]
+    assert len(late) >= 6
+    assert max(c["p99_interior"] for c in late) <= 0.03, rows
+    assert max(c["mach"] for c in late) <= 0.3, rows
+    assert min(c["interior_fraction"] for c in late) > 0.3
