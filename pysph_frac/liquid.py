@@ -34,6 +34,7 @@ from .forces import InteractionForce
 from .geometry import box_lattice, n_wall_layers
 from .kernels import Kernel, WendlandC2, support_from_n
 from .particles import FLUID, SOLID, ParticleSet
+from .reporters import Reporter
 from .simulation import Simulation
 from .walls import ProximityRatioWall, WallBoundary
 
@@ -323,3 +324,62 @@ def compressibility(sim: Simulation, surface: float = 0.8) -> dict[str, float]:
             "interior_fraction": float(inner.mean()),
             "p99_compression": float(np.percentile(np.maximum(signed, 0.0), 99)),
             "mach": vmax / sim.eos.c}
+
+
+class CompressibilityMonitor(Reporter):
+    """Samples :func:`compressibility` every ``every_time`` [s] of simulated time.
+
+    Writes ``compressibility.csv`` (one row per sample) and ``compressibility.json``
+    (the largest value of each statistic over the samples at t >= ``startup`` [s], and
+    over all samples), both atomically at every sample, so a stopped run keeps what it
+    measured.  ``startup`` is the time a lattice start needs to stop ringing: the
+    released lattice faces snap at speeds that scale with c and die out in about
+    15 ms in the default fracture scene (docs/liquid.md).
+    """
+
+    FIELDS = ("t", "mach", "p99_compression", "p99_interior", "median_interior",
+              "interior_fraction", "p99_all", "median_all")
+
+    def __init__(self, out_dir: Any, every_time: float = 2.5e-3, startup: float = 0.015) -> None:
+        super().__init__(every_time, None)
+        if not (math.isfinite(startup) and startup >= 0):
+            raise ValueError(f"startup must be a finite time >= 0 s, got {startup}")
+        from pathlib import Path
+
+        self.out_dir = Path(out_dir)
+        self.startup = float(startup)
+        self.rows: list[list[float]] = []
+
+    def report(self, sim: Simulation) -> None:
+        from .io.atomic import atomic_write, write_json_atomic
+
+        c = compressibility(sim)
+        c["t"] = sim.time
+        self.rows.append([float(c[k]) for k in self.FIELDS])
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        with atomic_write(self.out_dir / "compressibility.csv") as f:
+            f.write(",".join(self.FIELDS) + "\n")
+            for r in self.rows:
+                f.write(",".join(f"{v:.6g}" for v in r) + "\n")
+        write_json_atomic(self.out_dir / "compressibility.json", self.aggregate(sim))
+
+    def aggregate(self, sim: Simulation) -> dict[str, Any]:
+        arr = np.asarray(self.rows, dtype=float).reshape(-1, len(self.FIELDS))
+        late = arr[arr[:, 0] >= self.startup * (1 - 1e-9)]
+        out: dict[str, Any] = {"c_m_s": sim.eos.c, "startup_s": self.startup,
+                               "samples": len(arr), "samples_after_startup": len(late)}
+        for i, k in enumerate(self.FIELDS[1:], start=1):
+            out[f"max_{k}"] = float(arr[:, i].max()) if len(arr) else None
+            out[f"max_{k}_after_startup"] = float(late[:, i].max()) if len(late) else None
+        return out
+
+    def state(self) -> dict[str, Any]:
+        st = super().state()
+        st["rows"] = [v for r in self.rows for v in r]   # flat: checkpoint attrs are flat lists
+        return st
+
+    def restore(self, st: dict[str, Any]) -> None:
+        super().restore(st)
+        flat = [float(v) for v in st.get("rows", [])]
+        n = len(self.FIELDS)
+        self.rows = [flat[i:i + n] for i in range(0, len(flat) - n + 1, n)]

@@ -281,6 +281,11 @@ _ANALYSIS = (
     Param("front_min_neighbours", "", "a fluid particle counts for the front only with at "
           "least this many fluid neighbours within h (0: every particle; e.g. 10 ignores "
           "isolated particles and small clusters)", default=0, kind="int", low=0),
+    Param("compressibility_every", "s", "sampling interval of the weak-compressibility "
+          "monitor (Mach number, density percentiles: compressibility.csv/.json); 0: off",
+          default=2.5e-3, low=0.0),
+    Param("startup", "s", "the monitor's maxima are also given over t >= startup, after "
+          "the lattice start has stopped ringing", default=0.015, low=0.0),
 )
 
 #: component sections: registry kind, default model
@@ -529,6 +534,11 @@ class Scene:
                                      x0=0.0, width=spec.width, z_inlet=0.0, flow_sign=-1,
                                      min_neighbours=an["front_min_neighbours"],
                                      radius=sim.h))
+            if an["compressibility_every"] > 0:
+                from .liquid import CompressibilityMonitor
+
+                reps.append(CompressibilityMonitor(out, every_time=an["compressibility_every"],
+                                                   startup=an["startup"]))
         if progress:
             reps.append(ProgressReporter(log_every_s=self.config["run"]["log_every"]))
         for r in reps:

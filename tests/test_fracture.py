@@ -377,3 +377,36 @@ def test_outlet_removes_within_slack_and_keeps_the_mass_account():
     sim1, _, beyond1 = _fall_through_outlet(1.0)
     assert beyond0 == 0.0
     assert 0.0 < beyond1 <= sim1.h
+
+
+def test_compressibility_monitor_writes_its_samples(tmp_path):
+    """The monitor samples every compressibility_every s, writes the CSV and the maxima
+    (overall and after the start-up) atomically, and carries its rows in the state."""
+    import json
+
+    d = _tiny(t_end=3e-3).raw
+    d["output"] = {"vtu_every": 0.0, "dir": str(tmp_path / "o")}
+    d["analysis"] = {"compressibility_every": 1e-3, "startup": 2e-3}
+    sc = scene_from_dict(d)
+    sim, reps = sc.build(threads=1, progress=False)
+    sim.run(t_end=sc.t_end)
+    for r in reps:
+        r.finish(sim)
+    mon = next(r for r in reps if type(r).__name__ == "CompressibilityMonitor")
+    rows = (tmp_path / "o" / "compressibility.csv").read_text().splitlines()
+    assert rows[0].startswith("t,mach,p99_compression")
+    ts = [float(r.split(",")[0]) for r in rows[1:]]
+    assert len(ts) == 4 and ts[0] == 0.0 and ts[-1] >= 3e-3 * (1 - 1e-9)
+    agg = json.loads((tmp_path / "o" / "compressibility.json").read_text())
+    assert agg["samples"] == 4 and agg["samples_after_startup"] == 2
+    mach = [float(r.split(",")[1]) for r in rows[1:]]
+    assert agg["max_mach"] == pytest.approx(max(mach), rel=1e-5)
+    assert agg["max_mach_after_startup"] == pytest.approx(max(mach[2:]), rel=1e-5)
+    assert 0.0 < agg["max_mach"] < 1.0
+    st = mon.state()
+    assert len(st["rows"]) == 4 * len(mon.FIELDS)
+    from pysph_frac.liquid import CompressibilityMonitor
+
+    again = CompressibilityMonitor(tmp_path / "p", every_time=1e-3, startup=2e-3)
+    again.restore(st)
+    assert again.rows == mon.rows and again.next_time == mon.next_time
