@@ -40,6 +40,9 @@ class Param:
     kind : "float", "int", "bool", "str", "vec3" (three floats), "floats" (list of floats).
     low, high : inclusive bounds unless low_open/high_open.
     choices : allowed values for "str".
+    allow_inf : accept +inf (only where it means "no limit"); NaN and -inf never pass,
+        and +inf is refused by default: an infinite c, h, dt, g or t_end is never a
+        meaningful input.
     """
 
     name: str
@@ -53,6 +56,7 @@ class Param:
     high_open: bool = False
     choices: tuple[str, ...] | None = None
     allow_none: bool = False
+    allow_inf: bool = False
 
     def allowed(self) -> str:
         """Human-readable allowed range."""
@@ -64,13 +68,14 @@ class Param:
             lo = "-inf" if self.low is None else f"{self.low:g}"
             hi = "inf" if self.high is None else f"{self.high:g}"
             lb = "(" if (self.low is None or self.low_open) else "["
-            hb = ")" if (self.high is None or self.high_open) else "]"
+            hb = "]" if (self.high is None and self.allow_inf) else (
+                ")" if (self.high is None or self.high_open) else "]")
             return f"{lb}{lo}, {hi}{hb}"
         return {"vec3": "three numbers", "floats": "a list of numbers"}.get(self.kind, self.kind)
 
     def _check_range(self, x: float, where: str) -> None:
         bad = not math.isfinite(x) and not (
-            x == math.inf and self.high is None and not self.high_open
+            x == math.inf and self.allow_inf and self.high is None and not self.high_open
         )
         if self.low is not None:
             bad |= x < self.low or (self.low_open and x == self.low)
@@ -78,8 +83,11 @@ class Param:
             bad |= x > self.high or (self.high_open and x == self.high)
         if bad or math.isnan(x):
             unit = f" {self.unit}" if self.unit not in ("", "1") else ""
+            if not math.isfinite(x) and not (self.low is not None or self.high is not None):
+                raise ParameterError(f"{where}: must be a finite number{unit}, got {x!r}")
+            fin = "a finite number " if not math.isfinite(x) else ""
             raise ParameterError(
-                f"{where}: must be in {self.allowed()}{unit}, got {x!r}"
+                f"{where}: must be {fin}in {self.allowed()}{unit}, got {x!r}"
             )
 
     def coerce(self, value: Any, where: str) -> Any:

@@ -279,3 +279,28 @@ def test_schema_markdown_lists_components() -> None:
     md = schema_markdown()
     for name in ("wendland_c2", "tait", "shigorina2019", "verlet", "`s_ff` | N", "sphere"):
         assert name in md
+
+
+@pytest.mark.parametrize("section,key,value", [
+    ("eos", "c", math.inf), ("eos", "c", math.nan), ("kernel", "h", math.inf),
+    ("run", "t_end", math.inf), ("integrator", "dt", math.inf),
+    ("gravity", "g", [0.0, 0.0, -math.inf]), ("viscosity", "mu", math.inf),
+    ("force", "s_ff", math.inf), ("particles", "dx", math.inf),
+])
+def test_infinite_and_nan_values_are_refused_with_their_key(section, key, value):
+    """inf and NaN never pass validation: the error names the file, the key and 'finite'."""
+    d = tiny(**{section: {key: value}})
+    if section == "run":
+        d["run"].pop("steps", None)
+    with pytest.raises(SceneError) as ei:
+        scene_from_dict(d, source="s.toml")
+    msg = str(ei.value)
+    assert "s.toml" in msg and f"{section}.{key}" in msg, msg
+    assert "finite" in msg or "nan" in msg.lower(), msg
+
+
+def test_infinite_velocity_of_a_block_is_refused():
+    d = tiny(fluid=[{"shape": "sphere", "center": [0.0, 0.0, 0.0], "radius": 4 * DX,
+                     "velocity": [0.0, math.inf, 0.0]}])
+    with pytest.raises(SceneError, match=r"s\.toml.*velocity\[1\]: must be a finite number"):
+        scene_from_dict(d, source="s.toml")
