@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import difflib
 import math
+import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, ClassVar
@@ -57,6 +58,8 @@ class Param:
     choices: tuple[str, ...] | None = None
     allow_none: bool = False
     allow_inf: bool = False
+    pattern: str | None = None       # "str": full-match regex ...
+    pattern_doc: str = ""            # ... and its meaning, for the error message
 
     def allowed(self) -> str:
         """Human-readable allowed range."""
@@ -102,6 +105,8 @@ class Param:
         if k == "str":
             if not isinstance(value, str):
                 raise ParameterError(f"{where}: expected a string, got {value!r}")
+            if self.pattern is not None and re.fullmatch(self.pattern, value) is None:
+                raise ParameterError(f"{where}: must be {self.pattern_doc}, got {value!r}")
             if self.choices and value not in self.choices:
                 hint = difflib.get_close_matches(value, self.choices, n=1)
                 dym = f" (did you mean {hint[0]!r}?)" if hint else ""

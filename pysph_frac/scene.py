@@ -182,7 +182,9 @@ register_shape("sphere", ShapeSpec(
 
 # -- scene-level declared params (not component params) ---------------------------------------
 _RUN = (
-    Param("name", "", "run name", default="run", kind="str"),
+    Param("name", "", "run name (a safe file name: letters, digits, . _ + = -)", default="run",
+          kind="str", pattern=r"[A-Za-z0-9][A-Za-z0-9._+=-]{0,99}",
+          pattern_doc="1-100 letters, digits or . _ + = - (starting with a letter or digit)"),
     Param("t_end", "s", "simulated end time", default=None, low=0.0, low_open=True,
           allow_none=True),
     Param("steps", "", "total number of steps", default=None, kind="int", low=1,
@@ -192,7 +194,9 @@ _RUN = (
           low_open=True),
 )
 _OUTPUT = (
-    Param("dir", "", "output folder", default=None, kind="str", allow_none=True),
+    Param("dir", "", "output folder", default=None, kind="str", allow_none=True,
+          pattern=r"[^\x00-\x1f\x7f]+",
+          pattern_doc="a non-empty path without control characters"),
     Param("vtu_every", "s", "VTU frame interval (0: none)", default=None, low=0.0,
           allow_none=True),
     Param("checkpoint_every", "s", "checkpoint interval (0: final only)", default=0.0,

@@ -304,3 +304,21 @@ def test_infinite_velocity_of_a_block_is_refused():
                      "velocity": [0.0, math.inf, 0.0]}])
     with pytest.raises(SceneError, match=r"s\.toml.*velocity\[1\]: must be a finite number"):
         scene_from_dict(d, source="s.toml")
+
+
+@pytest.mark.parametrize("name", ["", "a\x00b", "../up", "a/b", "with space", ".hidden",
+                                  "x" * 101, "tab\there"])
+def test_unsafe_run_names_are_refused(name):
+    with pytest.raises(SceneError, match=r"s\.toml.*run\.name: must be 1-100 letters"):
+        scene_from_dict(tiny(run={"name": name}), source="s.toml")
+
+
+@pytest.mark.parametrize("out", ["", "a\x00b", "dir\nname"])
+def test_empty_or_control_character_output_dirs_are_refused(out):
+    with pytest.raises(SceneError, match=r"s\.toml.*output\.dir: must be a non-empty path"):
+        scene_from_dict(tiny(output={"dir": out}), source="s.toml")
+
+
+def test_safe_names_and_dirs_pass():
+    s = scene_from_dict(tiny(run={"name": "Q=1e-05_seed+2.v1"}, output={"dir": "runs/x y"}))
+    assert s.name == "Q=1e-05_seed+2.v1"
