@@ -11,6 +11,7 @@ import contextlib
 import importlib
 import logging
 import math
+import os
 import sys
 import traceback
 from collections.abc import Iterator, Sequence
@@ -317,9 +318,13 @@ def _run(args: argparse.Namespace) -> int:
         if args.overwrite and state is None:
             for old in out.glob("checkpoint_*.h5"):
                 old.unlink()
+        if not os.access(out, os.W_OK | os.X_OK):
+            raise PermissionError(f"not writable: {out}")
     except OSError as exc:
-        _err(f"error: cannot prepare output folder {out}: {exc}")
-        return EXIT_FAIL
+        # a folder that cannot be made or written is bad input, found before anything ran
+        _err(f"error: output.dir (or --out): cannot create or write the output folder "
+             f"{out}: {exc}")
+        return EXIT_INPUT
     with _logging(args.log_level, out / "run.log"):
         try:
             log.info("scene %r from %s: %d fluid + %d solid particles, dx = %g m, h = %g m",

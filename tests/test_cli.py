@@ -276,3 +276,13 @@ def test_bench_dispatch(capsys: pytest.CaptureFixture[str],
     monkeypatch.setitem(sys.modules, "pysph_frac.bench", None)  # as if it did not exist
     rc, _, err = run_cli(capsys, "bench")
     assert rc == 1 and "not available" in err
+
+
+def test_an_output_folder_that_cannot_be_made_is_bad_input(capsys: pytest.CaptureFixture[str],
+                                                           tmp_path: Path) -> None:
+    """Exit 2 (bad input, before anything runs), naming output.dir; nothing is written."""
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    rc, _, err = run_cli(capsys, "run", "--steps", "1", "--out", str(blocker / "sub"))
+    assert rc == 2 and "output.dir" in err and "cannot create or write" in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file"]
