@@ -162,8 +162,9 @@ def test_shear_wave_with_the_paper_settings_grows():
 
 @pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason="contact-angle hysteresis of the liquid settings: "
-                   "spreading and dewetting drops stop 20-26 deg apart at dx = 0.4 mm "
-                   "(docs/liquid.md)")
+                   "spreading and dewetting drops stop 7-26 deg apart at dx = 0.4 mm, and "
+                   "at c = 5 m/s a dewetting drop prepared without a lattice does not move "
+                   "(63.2 vs 51.1 deg, docs/liquid.md)")
 def test_contact_angle_from_both_sides_without_annealing():
     """A sessile drop reaches 65 deg within 5 deg from a spreading (100 deg) and from a
     dewetting (35 deg) start, without annealing (liquid settings, dx = 0.4 mm)."""
