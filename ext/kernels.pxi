@@ -1,9 +1,10 @@
 # Compiled twins of the smoothing kernels and pairwise-force shapes.
 #
-# Every evaluator is a small inline function selected by an integer `kind`; the
-# branch is perfectly predictable inside the pair loops (architecture_notes A7:
-# inline, virtual and pointer dispatch cost the same, within 10 %).  User-defined
-# Python components arrive here as tables (kind *_TABLE), never as Python calls.
+# Every evaluator is a small inline function selected by an integer `kind`
+# (ARCHITECTURE.md, "Component life cycle"): the kind is the same for every pair of
+# a run, so the branch is always predicted and costs next to nothing beside the
+# kernel arithmetic.  User-defined Python components arrive here as tables
+# (kind *_TABLE), never as Python calls.
 
 from libc.math cimport sqrt, cos, M_PI
 

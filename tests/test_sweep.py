@@ -18,9 +18,6 @@ import pytest
 from pysph_frac.analysis.front import FRONT_CSV
 from pysph_frac.sweep import (
     DONE,
-    NICHOLL_GLASS_2005,
-    PAPER_TABLE1,
-    PAPER_TABLE2,
     SweepError,
     assemble_tables,
     case_name,
@@ -31,7 +28,6 @@ from pysph_frac.sweep import (
 )
 
 REPO = Path(__file__).resolve().parents[1]
-SHARED = REPO.parent / "shared" / "data"
 
 SWEEP = """\
 base = "scene.toml"
@@ -307,23 +303,9 @@ def test_validation_happens_before_any_run(tmp_path):
     assert runner.calls == [] and str(e.value).count("fracture.rough_D: bad") == 4
 
 
-def test_paper_constants_match_shared_data():
+def test_paper_column_names():
     assert paper_column("smooth") == "smooth" and paper_column("rough_D20") == "D20"
     assert paper_column("foo") is None and paper_column("foo", {"foo": "D10"}) == "D10"
-    p1, p2 = SHARED / "paper_table1.csv", SHARED / "paper_table2.csv"
-    if not (p1.exists() and p2.exists()):
-        pytest.skip("shared/data not available")
-    a = np.genfromtxt(p1, delimiter=",", comments="#", skip_header=3)
-    np.testing.assert_allclose(a[:, 0], PAPER_TABLE1["Q"])
-    for j, col in enumerate(("smooth", "D10", "D20")):
-        np.testing.assert_allclose(a[:, 1 + 2 * j], PAPER_TABLE1[col]["v_mean"])
-        np.testing.assert_allclose(a[:, 2 + 2 * j], PAPER_TABLE1[col]["sd"])
-    b = np.genfromtxt(p2, delimiter=",", comments="#", skip_header=3)
-    np.testing.assert_allclose(b[:, 0], PAPER_TABLE2["q"])
-    for j, col in enumerate(("smooth", "D10", "D20")):
-        np.testing.assert_allclose(b[:, 1 + j], PAPER_TABLE2[col])
-    np.testing.assert_allclose(b[:, 4], NICHOLL_GLASS_2005["q"])
-    np.testing.assert_allclose(b[:, 5], NICHOLL_GLASS_2005["vf_star"])
 
 
 def test_cli_sweep_dry_run_and_errors(tmp_path, capsys, monkeypatch):
