@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -32,6 +33,7 @@ from .domain import Domain
 from .eos import Tait
 from .forces import InteractionForce
 from .geometry import box_lattice, n_wall_layers
+from .io.atomic import atomic_write, write_json_atomic
 from .kernels import Kernel, WendlandC2, support_from_n
 from .particles import FLUID, SOLID, ParticleSet
 from .reporters import Reporter
@@ -344,15 +346,11 @@ class CompressibilityMonitor(Reporter):
         super().__init__(every_time, None)
         if not (math.isfinite(startup) and startup >= 0):
             raise ValueError(f"startup must be a finite time >= 0 s, got {startup}")
-        from pathlib import Path
-
         self.out_dir = Path(out_dir)
         self.startup = float(startup)
         self.rows: list[list[float]] = []
 
     def report(self, sim: Simulation) -> None:
-        from .io.atomic import atomic_write, write_json_atomic
-
         c = compressibility(sim)
         c["t"] = sim.time
         self.rows.append([float(c[k]) for k in self.FIELDS])

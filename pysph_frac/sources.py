@@ -325,7 +325,7 @@ class ConstantFluxInlet:
         if np.any(counts[counts > 0] != nb):
             return None
         if self._shift is None or self._shift.shape[1] != nb:
-            self._shift = relaxed_parcel_shift(sim, self.parcel, nb, self.dx,
+            self._shift = relaxed_parcel_shift(sim, self.parcel, nb, self.dx, self.mass,
                                                self.cross_axes, self.flow_axis,
                                                self.flow_sign)
         col = (self._col_of[cells] - start) % self.n_columns          # column rank in the parcel
@@ -344,11 +344,13 @@ class ConstantFluxInlet:
         self.n_inserted = int(st.get("n_inserted", self.n_inserted))
 
 
-def relaxed_parcel_shift(sim: Any, n: int, nb: int, dx: float, cross_axes: tuple[int, int],
+def relaxed_parcel_shift(sim: Any, n: int, nb: int, dx: float, mass: float,
+                         cross_axes: tuple[int, int],
                          flow_axis: int, flow_sign: int, mu: float = 0.3,
                          t_relax: float = 0.01) -> np.ndarray:
     """Relax one parcel (n columns x nb cells across the aperture x n layers, a lattice
-    block) between two flat walls nb dx apart, periodic along the wall, without gravity,
+    block of particles of ``mass`` [kg]) between two flat walls nb dx apart, periodic
+    along the wall, without gravity,
     with the kernel, EOS, pairwise force and wall of ``sim`` and viscosity ``mu``
     [Pa s] for ``t_relax`` [s].  At 0.3 Pa s a 1.6 mm parcel is overdamped (viscous
     time rho L^2/mu = 9 ms against a capillary period of 7 ms; at 0.05 Pa s it rings and
@@ -375,8 +377,7 @@ def relaxed_parcel_shift(sim: Any, n: int, nb: int, dx: float, cross_axes: tuple
     lattice = np.stack([o + (colm + 0.5) * dx, (cell + 0.5) * dx,
                         0.5 * span + (0.5 * (n - 1) - lay) * dx], axis=-1)
     ps = ParticleSet()
-    ps.add(lattice.reshape(-1, 3), sim.particles.m[sim.fluid_idx[0]] if len(sim.fluid_idx)
-           else sim.eos.rho0 * dx**3, FLUID, rho=sim.eos.rho0)
+    ps.add(lattice.reshape(-1, 3), mass, FLUID, rho=sim.eos.rho0)
     ps.add(solid, sim.eos.rho0 * dx**3, SOLID, rho=sim.eos.rho0)
     pad = (layers + 1) * dx + h
     dom = Domain([0.0, -pad, 0.0], [span, b + pad, span], [True, False, True])
@@ -388,7 +389,6 @@ def relaxed_parcel_shift(sim: Any, n: int, nb: int, dx: float, cross_axes: tuple
                       wall=clone(sim.wall), n_threads=sim.n_threads, dx=dx)
     mini.run(t_end=t_relax)
     f = mini.particles.phase == FLUID
-    relaxed_parcel_shift.last_vmax = float(np.abs(mini.particles.v[f]).max())
     xr = mini.particles.x[f][np.argsort(mini.particles.id[f])]  # back to the lattice order
     d = mini.domain.minimum_image(xr - lattice.reshape(-1, 3))
     d -= d.mean(axis=0)
