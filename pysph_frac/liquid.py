@@ -285,14 +285,16 @@ def compressibility(sim: Simulation, surface: float = 0.8) -> dict[str, float]:
     therefore geometric: a particle is at a free surface when it has fewer than
     ``surface`` × (the lattice count) neighbours within h, fluid and solid together,
     and interior when no surface particle lies within h of it.  Particles held by an
-    inlet (its kinematic zone) are boundary particles, not free fluid, and are left
-    out of every statistic.
+    inlet (its kinematic zone) and those past an outlet plane (its buffer) are
+    boundary particles, not free fluid, and are left out of every statistic.
     """
     ps, fl = sim.particles, sim.nlist.fluid
     held = np.zeros(len(ps), dtype=bool)
     for src in sim.sources:
         if hasattr(src, "in_piston"):
             held |= src.in_piston(sim)
+        if hasattr(src, "in_buffer"):
+            held |= src.in_buffer(sim)
     free = ~held[fl.query]
     f = fl.query[free]
     empty = {"p99_all": 0.0, "median_all": 0.0, "p99_interior": 0.0,

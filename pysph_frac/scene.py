@@ -276,6 +276,10 @@ _INJECTION = (
     Param("outlet_slack", "m", "particles past the outlet plane are removed at the next "
           "neighbour-list rebuild, or at once when one is this far past it (0: always at "
           "once); None: h", default=None, low=0.0, allow_none=True),
+    Param("outlet_buffer", "m", "particles past the outlet plane stay, with their pressure "
+          "floored at 0, until they are this far past it (the fluid upstream keeps its full "
+          "support and the cut carries no EOS tension; 0: removed at the plane); None: h",
+          default=None, low=0.0, allow_none=True),
 )
 _ANALYSIS = (
     Param("front_every", "s", "front sampling interval (Eq 24)", default=1e-3, low=0.0,
@@ -537,7 +541,7 @@ class Scene:
                                      n_sections=an["n_sections"], width_axis=0, flow_axis=2,
                                      x0=0.0, width=spec.width, z_inlet=0.0, flow_sign=-1,
                                      min_neighbours=an["front_min_neighbours"],
-                                     radius=sim.h))
+                                     radius=sim.h, max_depth=spec.length))
             if an["compressibility_every"] > 0:
                 from .liquid import CompressibilityMonitor
 
@@ -803,7 +807,9 @@ def _fracture(cfg: dict[str, Any], dx: float, h: float, errors: list[str]
                                               inj["feed"], inj["prefill"], inj["parcel"],
                                               (h if inj["feed"] == "layers" else 0.0)
                                               if inj["hold"] is None else inj["hold"],
-                                              inj["relax_parcels"])
+                                              inj["relax_parcels"],
+                                              h if inj["outlet_buffer"] is None
+                                              else inj["outlet_buffer"])
         except ValueError as exc:
             errors.append(str(exc) if str(exc).startswith("injection") else f"injection: {exc}")
             return None

@@ -403,10 +403,19 @@ def relaxed_parcel_shift(sim: Any, n: int, nb: int, dx: float, mass: float,
 class Outlet:
     """Delete fluid particles beyond ``position`` [m] along ``axis`` (flow_sign -1: below it).
 
+    Deleting particles cuts the kernel support of the fluid left behind: its
+    summation density drops (to about ρ0/2 at a cut through a drop), and the Tait
+    EOS turns that into a tension of order ρ0c²/γ that snaps the remnant back
+    at metres per second.  With ``buffer`` [m] > 0 (h in fracture scenes) the
+    particles that have crossed the plane stay, as ordinary fluid but with their
+    pressure floored at 0, until they are more than ``buffer`` past it: the fluid
+    upstream of the plane keeps its full support, and the cut, one buffer further
+    on, meets particles that carry no EOS tension.
+
     A removal renumbers the particles and so forces a neighbour-list rebuild.  With
-    ``slack`` [m] > 0 the particles that have crossed wait, still moving, until a
+    ``slack`` [m] > 0 the particles due for removal wait, still moving, until a
     rebuild is due anyway, or until one of them is more than ``slack`` beyond the
-    plane: in a fracture particles reach the outlet every few steps, and removing
+    buffer: in a fracture particles reach the outlet every few steps, and removing
     them at once made most of the list builds (measured, docs/performance.md).
     The wait is decided from the positions alone, so a restart repeats it.
     """
@@ -414,19 +423,25 @@ class Outlet:
     state_key = "outlet"
 
     def __init__(self, axis: int, position: float, flow_sign: int = -1,
-                 slack: float = 0.0) -> None:
-        if not slack >= 0:
-            raise ValueError(f"outlet slack: must be >= 0 m, got {slack}")
+                 slack: float = 0.0, buffer: float = 0.0) -> None:
+        if not slack >= 0 or not math.isfinite(slack):
+            raise ValueError(f"outlet slack: must be finite and >= 0 m, got {slack}")
+        if not buffer >= 0 or not math.isfinite(buffer):
+            raise ValueError(f"outlet buffer: must be finite and >= 0 m, got {buffer}")
         self.axis = axis
         self.position = float(position)
         self.flow_sign = int(flow_sign)
         self.slack = float(slack)
+        self.buffer = float(buffer)
         self.removed_mass = 0.0
         self.removed = 0
 
+    def _beyond(self, sim: Any) -> np.ndarray:
+        return (sim.particles.x[:, self.axis] - self.position) * self.flow_sign
+
     def apply(self, sim: Any) -> None:
         ps = sim.particles
-        beyond = (ps.x[:, self.axis] - self.position) * self.flow_sign
+        beyond = self._beyond(sim) - self.buffer
         out = (ps.phase == FLUID) & (beyond > 0)
         if not np.any(out):
             return
@@ -437,6 +452,20 @@ class Outlet:
         self.removed += int(out.sum())
         ps.remove(out)
         sim.particles_changed()
+
+    def in_buffer(self, sim: Any) -> np.ndarray:
+        """Mask of the fluid particles past the plane (outflow, not the fluid studied)."""
+        ps = sim.particles
+        return (ps.phase == FLUID) & (self._beyond(sim) > 0)
+
+    def adjust_pressure(self, sim: Any) -> None:
+        """Floor the pressure of the particles past the plane at 0 (no EOS tension)."""
+        if self.buffer <= 0:
+            return
+        idx = np.flatnonzero(self.in_buffer(sim))
+        if len(idx):
+            p = sim.particles.p
+            p[idx] = np.maximum(p[idx], 0.0)
 
     def state(self) -> dict[str, Any]:
         return {"removed_mass": self.removed_mass, "removed": self.removed}

@@ -379,6 +379,81 @@ def test_outlet_removes_within_slack_and_keeps_the_mass_account():
     assert 0.0 < beyond1 <= sim1.h
 
 
+def _column_through_plane(buffer_h: float):
+    """A lattice column at rest, periodic across, reaching 4 h past an outlet at z = 0,
+    after one outlet pass and a density update."""
+    from pysph_frac.sources import Outlet
+
+    d = {
+        "run": {"name": "column", "t_end": 1.0},
+        "output": {"vtu_every": 0.0},
+        "domain": {"lo": [0.0, 0.0, -8e-3], "hi": [2.4e-3, 2.4e-3, 8e-3],
+                   "periodic": [True, True, False]},
+        "particles": {"dx": 2e-4},
+        "fluid": [{"shape": "box", "lo": [0.0, 0.0, -3.2e-3], "hi": [2.4e-3, 2.4e-3, 6e-3]}],
+        "eos": {"c": 5.0},
+    }
+    sim = scene_from_dict(d).make_simulation(threads=1)
+    sim.attach()
+    sim.update_density()
+    ps = sim.particles
+    bulk = float(np.median(ps.rho[ps.phase == FLUID]))
+    out = Outlet(2, 0.0, flow_sign=-1, buffer=buffer_h * sim.h)
+    sim.sources.append(out)
+    out.apply(sim)
+    sim.update_density()
+    return sim, out, bulk
+
+
+def test_outlet_buffer_keeps_the_upstream_support_and_carries_no_tension():
+    """Deleting at the plane cuts the support of the fluid just upstream (its summation
+    density falls, the EOS puts it under tension: the snap that threw drop remnants at
+    metres per second).  With a buffer of h the particles past the plane stay until
+    they are h past it: every upstream particle keeps the exact bulk lattice sum, and
+    the cut one h further on meets particles whose pressure is floored at 0."""
+    sim, out, bulk = _column_through_plane(1.0)
+    ps, h = sim.particles, sim.h
+    z = ps.x[:, 2]
+    fluid = ps.phase == FLUID
+    assert z[fluid].min() >= -h - 1e-12                # removed beyond the buffer
+    upstream = fluid & (z > 0.0) & (z < 6e-3 - h)      # away from the column's top
+    assert np.allclose(ps.rho[upstream], bulk, rtol=1e-12, atol=0.0)
+    buf = out.in_buffer(sim)
+    assert buf.sum() > 0 and np.all(ps.p[buf] >= 0.0)
+    assert np.all(ps.rho[buf & (z < -0.5 * h)] < 0.95 * bulk)   # their support is cut
+
+    sim0, _, _ = _column_through_plane(0.0)
+    ps0 = sim0.particles
+    z0 = ps0.x[:, 2]
+    near = (ps0.phase == FLUID) & (z0 > 0.0) & (z0 < 0.5 * h)
+    first = near & (z0 < sim0.dx)
+    assert first.sum() > 0
+    assert np.all(ps0.rho[near] < 0.97 * bulk)       # measured 0.72 and 0.96 x bulk
+    assert np.all(ps0.rho[first] < 0.8 * bulk) and np.all(ps0.p[first] < -1000.0)
+
+
+@pytest.mark.slow
+def test_fluid_leaving_through_the_outlet_does_not_snap():
+    """The small fracture at c = 5 m/s, 15-45 ms (fluid reaches the outlet at 14 ms):
+    with the default outlet buffer the fastest upstream particle stays below 0.3 c
+    (measured 0.67-0.91 m/s); removed at the plane, the remnants snapped to 2-3.2 m/s
+    (Mach 0.63) and the neighbour list was rebuilt 697 times instead of 365."""
+    d = _tiny(Q=4e-6, t_end=0.045).raw
+    d["eos"]["c"] = 5.0
+    sim = scene_from_dict(d).make_simulation(threads=1)
+    out = next(s for s in sim.sources if type(s).__name__ == "Outlet")
+    assert out.buffer == pytest.approx(sim.h)
+    sim.run(t_end=0.015)
+    vmax = 0.0
+    for k in range(12):
+        sim.run(t_end=0.015 + 2.5e-3 * (k + 1))
+        ps = sim.particles
+        up = (ps.phase == FLUID) & ~out.in_buffer(sim)
+        vmax = max(vmax, float(np.linalg.norm(ps.v[up], axis=1).max()))
+    assert out.removed > 500
+    assert vmax < 0.3 * 5.0
+
+
 def test_compressibility_monitor_writes_its_samples(tmp_path):
     """The monitor samples every compressibility_every s, writes the CSV and the maxima
     (overall and after the start-up) atomically, and carries its rows in the state."""
