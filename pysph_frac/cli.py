@@ -19,11 +19,12 @@ from pathlib import Path
 from typing import Any
 
 from . import registry
+from .health import HealthStop
 from .params import ParameterError
 
 log = logging.getLogger("pysph_frac.cli")
 
-EXIT_OK, EXIT_FAIL, EXIT_INPUT, EXIT_INTERRUPT = 0, 1, 2, 130
+EXIT_OK, EXIT_FAIL, EXIT_INPUT, EXIT_HEALTH, EXIT_INTERRUPT = 0, 1, 2, 3, 130
 _LEVELS = ("DEBUG", "INFO", "WARNING", "ERROR")
 
 
@@ -55,7 +56,11 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--resume", action="store_true",
                    help="continue from the latest checkpoint in the output folder")
     r.add_argument("--force", action="store_true",
-                   help="with --resume: accept a checkpoint whose scene differs")
+                   help="with --resume: accept a checkpoint whose scene differs; and run a "
+                        "scene beyond health.max_steps")
+    r.add_argument("--strict", action="store_true",
+                   help="stop (exit 3) on every health condition, not only on non-finite "
+                        "values and lost mass")
     r.add_argument("--overwrite", action="store_true",
                    help="start afresh even if the output folder holds checkpoints "
                         "(they are deleted)")
@@ -256,6 +261,11 @@ def _check(args: argparse.Namespace) -> int:
         print(f"  t_end = {_fmt_t(t_end)}, steps = {steps if steps else 'unset'}: about "
               f"{min(n_est)} steps at that dt")
         print(f"  output: {scene.out_dir}")
+        limit = scene.config["health"]["max_steps"]
+        if min(n_est) > limit:
+            _err(f"{scene.source}: run.t_end / run.steps: about {min(n_est):.3g} steps, "
+                 f"beyond health.max_steps = {limit:g}; `run` refuses it unless --force")
+            return EXIT_INPUT
     return EXIT_OK
 
 
@@ -279,8 +289,13 @@ def _run(args: argparse.Namespace) -> int:
             overrides["output.dir"] = args.out
         if overrides:
             scene = scene.with_overrides(overrides)
-        if args.force and not args.resume:
-            raise _InputError("--force only applies together with --resume")
+        n_steps = scene.estimated_steps()
+        limit = scene.config["health"]["max_steps"]
+        if n_steps is not None and n_steps > limit and not args.force:
+            raise _InputError(
+                f"{scene.source}: run.t_end / run.steps: the run would take about "
+                f"{n_steps:.3g} steps (at least), beyond health.max_steps = {limit:g}; "
+                "shorten run.t_end, set run.steps, raise health.max_steps, or use --force")
         out = scene.out_dir
         text = scene.resolved_toml()
         state = None
@@ -311,26 +326,47 @@ def _run(args: argparse.Namespace) -> int:
         _err(f"error: {exc}")
         return EXIT_INPUT
 
-    # 2. set up the output folder and logging, build, run
-    sim = None
+    # 2. set up the output folder (locked: one live run per folder) and logging, build, run
+    from .io.lock import FolderLocked, RunLock, remove_stale_temporaries
+
+    lock = RunLock(out)
     try:
         out.mkdir(parents=True, exist_ok=True)
-        if args.overwrite and state is None:
-            for old in out.glob("checkpoint_*.h5"):
-                old.unlink()
         if not os.access(out, os.W_OK | os.X_OK):
             raise PermissionError(f"not writable: {out}")
+        lock.acquire()
+    except FolderLocked as exc:
+        _err(f"error: output.dir (or --out): {exc}")
+        return EXIT_INPUT
     except OSError as exc:
         # a folder that cannot be made or written is bad input, found before anything ran
         _err(f"error: output.dir (or --out): cannot create or write the output folder "
              f"{out}: {exc}")
         return EXIT_INPUT
+    try:
+        if args.overwrite and state is None:
+            for old in out.glob("checkpoint_*.h5"):
+                old.unlink()
+        remove_stale_temporaries(out)
+        return _run_locked(args, scene, out, text, state, ck, debug)
+    finally:
+        lock.release()
+
+
+def _run_locked(args: argparse.Namespace, scene: Any, out: Path, text: str,
+                state: dict[str, Any] | None, ck: Path | None, debug: bool) -> int:
+    from .io.checkpoint import latest_checkpoint
+    from .scene import SceneError
+
+    sim = None
     with _logging(args.log_level, out / "run.log"):
         try:
             log.info("scene %r from %s: %d fluid + %d solid particles, dx = %g m, h = %g m",
                      scene.name, scene.source, scene.n_fluid, scene.n_solid, scene.dx, scene.h)
             log.debug("resolved scene:\n%s", text)
             sim, _ = scene.build()
+            if args.strict:
+                sim.health.strict()
             if state is not None:
                 sim.set_state(state)
                 log.info("resumed from %s at step %d, t = %.6g s", ck, sim.step, sim.time)
@@ -353,6 +389,11 @@ def _run(args: argparse.Namespace) -> int:
         except (SceneError, ParameterError) as exc:
             _err(str(exc))
             return EXIT_INPUT
+        except HealthStop as exc:
+            good = latest_checkpoint(out)
+            _err(f"stopped: {exc}\n" + (f"last good checkpoint: {good}" if good is not None
+                                         else "no checkpoint was written before the stop"))
+            return EXIT_HEALTH
         except Exception as exc:
             log.error("%s: %s", type(exc).__name__, exc)
             if debug:

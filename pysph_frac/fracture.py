@@ -11,6 +11,7 @@ piston zone.  Gravity acts along -z for a vertical fracture; an inclination φ
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -148,6 +149,25 @@ def make_inlet_outlet(spec: FractureSpec, field: HeightField, Q: float, dx: floa
                               hold=hold, relax=relax)
     return inlet, Outlet(2, -spec.length, flow_sign=-1, slack=outlet_slack,
                          buffer=outlet_buffer)
+
+
+def beyond_walls(spec: FractureSpec, field: HeightField, z_top: float, depth: float
+                 ) -> Callable[[np.ndarray], np.ndarray]:
+    """Mask function of the points more than ``depth`` [m] beyond a wall surface (below
+    the lower wall y = f(x, z) or above the upper one y = f + b), within the walls'
+    length -L <= z <= z_top.  Used by the health monitor: fluid there has gone into or
+    through a wall."""
+    b, L = spec.aperture, spec.length
+
+    def outside(x: np.ndarray) -> np.ndarray:
+        inside_z = (x[:, 2] >= -L) & (x[:, 2] <= z_top)
+        if not inside_z.any():
+            return np.zeros(len(x), dtype=bool)
+        f = np.asarray(field(x[:, 0], x[:, 2]))
+        y = x[:, 1]
+        return inside_z & ((y < f - depth) | (y > f + b + depth))
+
+    return outside
 
 
 def hydraulics(spec: FractureSpec, rho: float, mu: float) -> dict[str, float]:

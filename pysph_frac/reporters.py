@@ -133,7 +133,13 @@ class CheckpointReporter(Reporter):
     def report(self, sim: Any) -> None:
         self.write(sim)
 
-    def write(self, sim: Any) -> Path:
+    def write(self, sim: Any) -> Path | None:
+        """Write a checkpoint of the present state; None (nothing written) if the state is
+        broken (non-finite): the last good checkpoint stays the newest."""
+        if not sim.state_is_finite():
+            log.error("checkpoint at step %d skipped: the state is not finite (the last "
+                      "good checkpoint is kept)", sim.step)
+            return None
         self._schedule_after(sim.time)  # the checkpoint stores the schedule after it
         st = sim.get_state()
         st["scene_toml"] = self.scene_toml
@@ -147,7 +153,9 @@ class CheckpointReporter(Reporter):
         return path
 
     def finish(self, sim: Any) -> None:
-        if self.at_finish and sim.step != self.last_step and sim.step > 0:
+        # a run that failed (an exception, a health stop) keeps its last good checkpoint
+        if (self.at_finish and sim.step != self.last_step and sim.step > 0
+                and getattr(sim, "failed", None) is None):
             self.write(sim)
 
 
@@ -187,7 +195,7 @@ def summary(sim: Any, extra: dict[str, Any] | None = None) -> dict[str, Any]:
         "pysph_frac_version": __version__,
         "steps": steps,
         "simulated_time_s": sim.time,
-        "dt_s": sim.dt,
+        "dt_s": sim.dt if math.isfinite(sim.dt) else None,
         "wall_time_s": wall,
         "particles": n,
         "fluid_particles": nf,
@@ -203,7 +211,11 @@ def summary(sim: Any, extra: dict[str, Any] | None = None) -> dict[str, Any]:
         "neighbour_list_builds": sim.nlist.n_builds,
         "components": sim.components(),
         "effects": sim.effects(),
+        "failure": getattr(sim, "failed", None),
     }
+    health = getattr(sim, "health", None)
+    if health is not None:
+        out["health"] = health.summary()
     if extra:
         out.update(extra)
     return out

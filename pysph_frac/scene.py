@@ -69,6 +69,7 @@ import copy
 import json
 import logging
 import math
+import os
 import re
 import sys
 from collections.abc import Callable, Mapping, Sequence
@@ -81,6 +82,7 @@ import numpy as np
 from .domain import Domain
 from .eos import check_eos
 from .geometry.lattice import box_lattice, sphere_lattice
+from .health import HealthMonitor
 from .io.atomic import atomic_write
 from .params import REQUIRED, Param, ParameterError, suggest, validate_table
 from .particles import FLUID, SOLID, ParticleSet
@@ -118,6 +120,26 @@ __all__ = [
 SKIN_FRACTION = 0.15
 #: a block estimated to hold more particles than this is refused (a mistyped dx)
 MAX_BLOCK_PARTICLES = 2e8
+def bytes_per_particle(h: float, dx: float) -> float:
+    """Peak memory of a run per particle [bytes] with N = (h/dx)^3 neighbours: measured
+    2231 B at N = 40 and 4918 B at N = 90 (a periodic box of 64000 particles, the peak
+    resident size after three steps, the list build included), plus 10 %."""
+    return 1.1 * (83.0 + 53.7 * (h / dx) ** 3)
+
+
+def available_memory() -> float:
+    """Memory available to a new run [bytes] (MemAvailable; else physical memory)."""
+    try:
+        with open("/proc/meminfo", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return float(line.split()[1]) * 1024.0
+    except OSError:
+        pass
+    try:
+        return float(os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+    except (ValueError, OSError, AttributeError):  # pragma: no cover - exotic platforms
+        return math.inf
 RESOLVED_NAME = "scene_resolved.toml"
 
 
@@ -306,11 +328,11 @@ _COMPONENTS: dict[str, tuple[str, str]] = {
 }
 _PLAIN: dict[str, tuple[Param, ...]] = {
     "run": _RUN, "output": _OUTPUT, "domain": _DOMAIN, "particles": _PARTICLES,
-    "viscosity": _VISCOSITY, "gravity": _GRAVITY,
+    "viscosity": _VISCOSITY, "gravity": _GRAVITY, "health": HealthMonitor.params,
 }
 SECTIONS = ("run", "output", "domain", "particles", "fluid", "solid", "kernel", "eos",
-            "viscosity", "force", "gravity", "wall", "integrator", "fracture", "injection",
-            "analysis")
+            "viscosity", "force", "gravity", "wall", "integrator", "health", "fracture",
+            "injection", "analysis")
 
 
 def _unit(p: Param) -> str:
@@ -410,6 +432,33 @@ class Scene:
     def n_fluid(self) -> int:
         return sum(len(b.positions) for b in self.blocks if b.kind == "fluid")
 
+    def estimated_steps(self) -> float | None:
+        """Steps the run will take, from the scene alone (nothing built): run.steps, or
+        t_end over the fixed dt or the adaptive acoustic and viscous limits at the
+        initial speeds (the acceleration limit is unknown before a build, so this is a
+        lower bound).  None for an integrator without these parameters."""
+        integ, c = self.config["integrator"], self.config
+        if integ.get("dt") is not None:
+            dt = integ["dt"]
+        elif all(k in integ for k in ("cfl_acoustic", "cfl_viscous", "h_scale", "safety")):
+            h, k = self.h, integ["h_scale"]
+            speeds = [math.sqrt(sum(u * u for u in b.values.get("velocity", (0.0,) * 3)))
+                      for b in self.blocks if b.kind == "fluid"]
+            if self.fracture is not None and "inlet" in self.fracture:
+                speeds.append(self.fracture["inlet"].q_cells)
+            v0 = max(speeds, default=0.0)
+            eos, mu = c["eos"], c["viscosity"]["mu"]
+            dt = integ["cfl_acoustic"] * h / (k * (eos["c"] + v0))
+            if mu > 0:
+                dt = min(dt, integ["cfl_viscous"] * eos["rho0"] * h * h / (k * k * mu))
+            dt *= integ["safety"]
+            if integ.get("dt_max") is not None:
+                dt = min(dt, integ["dt_max"])
+        else:
+            return None
+        n = math.inf if self.t_end is None else self.t_end / dt
+        return float(n if self.steps is None else min(n, self.steps))
+
     @property
     def n_solid(self) -> int:
         return sum(len(b.positions) for b in self.blocks if b.kind == "solid")
@@ -484,6 +533,12 @@ class Scene:
             domain = Domain(dom["lo"], dom["hi"], dom["periodic"])
             gravity = c["gravity"]["g"]
         n_threads = c["run"]["threads"] if threads is None else threads
+        outside = None
+        if fr is not None:
+            from .fracture import beyond_walls
+
+            outside = beyond_walls(fr["spec"], fr["field"], fr["z_top"],
+                                   c["health"]["wall_depth"] * self.h)
         sim = Simulation(
             self.particles(),
             domain,
@@ -496,6 +551,7 @@ class Scene:
             integrator=self.component("integrator"),
             n_threads=n_threads,
             dx=self.dx,
+            health=HealthMonitor(outside=outside, **c["health"]),
         )
         if fr is not None and "inlet" in fr:
             # fresh copies: a Scene may build several simulations
@@ -730,6 +786,12 @@ def _resolve(raw: dict[str, Any], source: str, text: str) -> Scene:
             errors.append("particles.mass: missing value (particle mass in kg; the default "
                           "rho0 dx^3 needs an eos with rho0)")
 
+    # the whole scene's size, against the memory, before any block is built
+    if dx is not None and h is not None and not errors:
+        _check_total_size(raw, cfg, dx, h, errors)
+        if errors:       # too large: allocate nothing
+            raise SceneError(source, errors)
+
     # blocks
     blocks: list[_Block] = []
     for kind in ("fluid", "solid"):
@@ -821,6 +883,50 @@ def _fracture(cfg: dict[str, Any], dx: float, h: float, errors: list[str]
                                    cfg["viscosity"]["mu"])
     out["blocks"] = blocks
     return out
+
+
+def _estimated_counts(raw: Mapping[str, Any], cfg: Mapping[str, Any], dx: float, h: float
+                      ) -> list[tuple[str, float]]:
+    """(path, estimated particle count) of every block and of a fracture's walls and inlet
+    column, from the validated values alone (nothing is built)."""
+    out: list[tuple[str, float]] = []
+    for kind in ("fluid", "solid"):
+        lst = raw.get(kind, [])
+        if not isinstance(lst, list):
+            continue
+        for i, tbl in enumerate(lst):
+            spec = SHAPES.get(tbl.get("shape")) if isinstance(tbl, dict) else None
+            if spec is None or spec.estimate is None:
+                continue
+            errs: list[str] = []
+            values = _validate(_BLOCK + spec.params, tbl, f"{kind}[{i}]", errs)
+            if not errs:
+                out.append((f"{kind}[{i}]", float(spec.estimate(values, dx))))
+    fr = cfg.get("fracture")
+    if fr is not None:
+        from .geometry.walls import n_wall_layers
+
+        layers = fr.get("layers") or n_wall_layers(h, dx)
+        buffer = fr.get("buffer") or 2.0 * h
+        cells = (fr["width"] / dx) * ((fr["length"] + buffer) / dx)
+        out.append(("fracture walls", 2.0 * layers * cells))
+        out.append(("fracture inlet", (fr["width"] / dx) * (fr["aperture"] / dx) * buffer / dx))
+    return out
+
+
+def _check_total_size(raw: Mapping[str, Any], cfg: Mapping[str, Any], dx: float, h: float,
+                      errors: list[str]) -> None:
+    counts = _estimated_counts(raw, cfg, dx, h)
+    total = sum(n for _, n in counts)
+    per = bytes_per_particle(h, dx)
+    need = total * per
+    avail = available_memory()
+    if need > avail:
+        parts = ", ".join(f"{p}: {n:.3g}" for p, n in counts)
+        errors.append(f"particles.dx: the scene would hold about {total:.3g} particles at "
+                      f"dx = {dx:g} m ({parts}), which need about {need / 2**30:.3g} GiB; "
+                      f"{avail / 2**30:.3g} GiB are available (at most about "
+                      f"{avail / per:.3g} particles); is dx right?")
 
 
 def _block(kind: str, i: int, tbl: Mapping[str, Any], dx: float | None,

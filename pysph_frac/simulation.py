@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import logging
 import math
+import signal
+import threading
 import time as _time
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -23,6 +25,7 @@ from . import _core
 from .domain import Domain
 from .eos import EquationOfState, check_eos
 from .forces import InteractionForce
+from .health import HealthMonitor
 from .integrators import Integrator, ModifiedVelocityVerlet
 from .kernels import Kernel
 from .neighbours import VerletNeighbours
@@ -45,6 +48,42 @@ def resolve_threads(n_threads: int | None) -> int:
     return int(n_threads)
 
 
+class _StepBoundarySignals:
+    """Defers SIGINT and SIGTERM to the end of the running step.
+
+    A Ctrl-C that interrupts a step in its middle (after the predictor, before the
+    corrector) leaves a state that no uninterrupted run passes through, and the final
+    checkpoint of it does not resume bitwise.  While a run is in progress the first
+    SIGINT or SIGTERM only sets ``pending``; the loop raises KeyboardInterrupt once the
+    step is complete.  A second signal interrupts at once (``mid_step``).  Installed only
+    in the main thread and only over Python's default handlers.
+    """
+
+    def __init__(self) -> None:
+        self.pending: str | None = None
+        self.mid_step = False
+        self._old: dict[int, Any] = {}
+
+    def _handler(self, signum: int, frame: Any) -> None:
+        if self.pending is not None:
+            self.mid_step = True
+            raise KeyboardInterrupt(signal.Signals(signum).name)
+        self.pending = signal.Signals(signum).name
+
+    def install(self) -> None:
+        if threading.current_thread() is not threading.main_thread():
+            return
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            cur = signal.getsignal(sig)
+            if cur in (signal.default_int_handler, signal.SIG_DFL):
+                self._old[sig] = signal.signal(sig, self._handler)
+
+    def restore(self) -> None:
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+        self._old.clear()
+
+
 class Simulation:
     """A PF-SPH simulation.
 
@@ -62,6 +101,8 @@ class Simulation:
     skin : Verlet-list skin [m] (default 0.15 h).
     n_threads : OpenMP threads (None: OMP_NUM_THREADS or all cores).
     dx : initial particle spacing [m] (used by walls and reports).
+    health : the run-health monitor, asked after every step (default HealthMonitor():
+        stops on non-finite values and on lost mass, warns on the rest).
     """
 
     def __init__(
@@ -80,6 +121,7 @@ class Simulation:
         n_threads: int | None = None,
         dx: float | None = None,
         n_table: int = 8193,
+        health: HealthMonitor | None = None,
     ) -> None:
         if mu < 0 or not math.isfinite(mu):
             raise ParameterError(f"mu: must be >= 0 Pa s, got {mu!r}")
@@ -106,6 +148,9 @@ class Simulation:
         self.sources: list[Any] = []
         self.callbacks: list[tuple[int, Callable[[Simulation], None]]] = []
         self.wall_time = 0.0
+        self.health = health if health is not None else HealthMonitor()
+        #: why the last run() ended early (an exception's type and message), else None
+        self.failed: str | None = None
         self._attached = False
         check_eos(eos)
 
@@ -131,6 +176,7 @@ class Simulation:
             "force": self.force.describe() if self.force is not None else "none",
             "wall": self.wall.describe(),
             "integrator": self.integrator.describe(),
+            "health": self.health.describe(),
         }
 
     def attach(self) -> None:
@@ -256,35 +302,53 @@ class Simulation:
         wall0 = self.wall_time
         steps0 = self.step
         self.last_run_steps, self.last_run_wall = 0, 0.0
+        self.failed = None
+        self.health.start(self, t_end, stop_step)
+        signals = _StepBoundarySignals()
         try:
+            signals.install()
             while True:
                 if t_end is not None and self.time >= t_end * (1 - 1e-12):
                     break
                 if stop_step is not None and self.step >= stop_step:
                     break
-                self.advance()
+                try:
+                    self.advance()
+                except FloatingPointError:
+                    self.health.check(self)   # a non-finite state: flagged, stops
+                    raise
                 self.last_run_wall = _time.perf_counter() - t0
                 self.last_run_steps = self.step - steps0
                 self.wall_time = wall0 + self.last_run_wall
+                # before any reporter: a broken state never reaches a file
+                self.health.check(self)
                 for every, fn in self.callbacks:
                     if self.step % every == 0:
                         fn(self)
                 for r in self.reporters:
                     r.after_step(self)
-                self._check_finite()
+                if signals.pending:
+                    raise KeyboardInterrupt(f"{signals.pending} at step {self.step}")
+        except KeyboardInterrupt:
+            if signals.mid_step:   # a second signal cut a step short: not a whole state
+                self.failed = "interrupted twice, in the middle of a step"
+            raise            # else the state is whole: the reporters' finish may checkpoint it
+        except Exception as exc:
+            self.failed = f"{type(exc).__name__}: {exc}"
+            raise
         finally:
+            signals.restore()
             self.last_run_wall = _time.perf_counter() - t0
             self.wall_time = wall0 + self.last_run_wall
             self.last_run_steps = self.step - steps0
             for r in self.reporters:
                 r.finish(self)
 
-    def _check_finite(self) -> None:
-        if self.step % 50 == 0:
-            ps = self.particles
-            if not (np.all(np.isfinite(ps.x[self.moving_idx]))
-                    and np.all(np.isfinite(ps.v[self.moving_idx]))):
-                raise FloatingPointError(f"non-finite positions or velocities at step {self.step}")
+    def state_is_finite(self) -> bool:
+        """Whether the positions, velocities and densities of the moving particles are."""
+        ps, i = self.particles, self.moving_idx
+        return bool(np.isfinite(ps.x[i]).all() and np.isfinite(ps.v[i]).all()
+                    and np.isfinite(ps.rho[i]).all() and math.isfinite(self.dt))
 
     # -- diagnostics ----------------------------------------------------------------
     def total_mass(self) -> float:
@@ -323,7 +387,8 @@ class Simulation:
 
     def _stateful(self) -> list[tuple[str, Any]]:
         """(key, object) of reporters/sources with state; keys are stable across runs."""
-        out, seen = [], {}
+        out: list[tuple[str, Any]] = [("health", self.health)]
+        seen: dict[str, int] = {"health": 1}
         for obj in self.reporters + self.sources:
             if getattr(obj, "state", None) is None:
                 continue

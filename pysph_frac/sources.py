@@ -182,6 +182,12 @@ class ConstantFluxInlet:
             return self.n_inserted * self.dx**3
         return self.n_layers * len(self.cells) * self.dx**3
 
+    @property
+    def added_mass(self) -> float:
+        """Mass inserted after t = 0 [kg] (the health monitor's mass account)."""
+        n = self.n_inserted if self.feed != "layers" else self.n_layers * len(self.cells)
+        return n * self.mass
+
     def in_piston(self, sim: Any) -> np.ndarray:
         ps = sim.particles
         z = ps.x[:, self.flow_axis]

@@ -549,11 +549,23 @@ def scene_runner(case: Case, out_dir: Path, threads: int | None = None) -> None:
     threads : int, optional
         OpenMP threads (default: the scene's ``run.threads``).
     """
-    from .io.checkpoint import latest_checkpoint, load_checkpoint
-    from .scene import load_scene, scene_differences
+    from .io.lock import FolderLocked, RunLock, remove_stale_temporaries
+    from .scene import load_scene
 
     scene = load_scene(case.base).with_overrides({**case.overrides, "output.dir": str(out_dir)})
     out_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        with RunLock(out_dir):
+            remove_stale_temporaries(out_dir)
+            _run_case_locked(case, scene, out_dir, threads)
+    except FolderLocked as exc:
+        raise SweepError(case.name, [str(exc)]) from None
+
+
+def _run_case_locked(case: Case, scene: Any, out_dir: Path, threads: int | None) -> None:
+    from .io.checkpoint import latest_checkpoint, load_checkpoint
+    from .scene import scene_differences
+
     state = None
     ck = latest_checkpoint(out_dir)
     if ck is not None:

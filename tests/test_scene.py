@@ -83,7 +83,7 @@ def test_defaults_resolved() -> None:
     assert "solid" not in c
     assert s.n_fluid == 257 and s.n_solid == 0
     assert list(c) == ["run", "output", "domain", "particles", "fluid", "kernel", "eos",
-                       "viscosity", "force", "gravity", "wall", "integrator"]
+                       "viscosity", "force", "gravity", "wall", "integrator", "health"]
 
 
 def test_resolved_toml_round_trips_to_itself() -> None:
@@ -183,7 +183,8 @@ def test_shape_errors() -> None:
     one_error(tiny(fluid=[{"shape": "box", "lo": [0, 0, 0], "hi": [0.2 * DX] * 3}]),
               "fluid[0]: the box contains no lattice point")
     one_error(tiny(fluid=[]), "at least one [[fluid]] block")
-    one_error(tiny(particles={"dx": 1e-8}), "fluid[0]: would hold about", "is dx right?")
+    one_error(tiny(particles={"dx": 1e-8}), "particles.dx: the scene would hold about",
+              "(fluid[0]: 2.14e+15)", "GiB are available", "is dx right?")
     d = tiny()
     d["fluid"] = d["fluid"][0]
     one_error(d, "fluid: expected an array of tables", "[[fluid]]")
@@ -322,3 +323,24 @@ def test_empty_or_control_character_output_dirs_are_refused(out):
 def test_safe_names_and_dirs_pass():
     s = scene_from_dict(tiny(run={"name": "Q=1e-05_seed+2.v1"}, output={"dir": "runs/x y"}))
     assert s.name == "Q=1e-05_seed+2.v1"
+
+
+def test_total_particle_count_is_checked_against_the_memory(monkeypatch, tmp_path):
+    """Blocks each under the per-block limit, together beyond the memory: refused before
+    anything is allocated or written, naming every block's share."""
+    import pysph_frac.scene as scene_mod
+    from pysph_frac.cli import main
+
+    monkeypatch.setattr(scene_mod, "available_memory", lambda: 5e6)   # 5 MB
+    blocks = [{"shape": "box", "lo": [-2e-3, -2e-3, z], "hi": [2e-3, 2e-3, z + 1e-3]}
+              for z in (-2e-3, -1e-3, 0.0)]
+    d = tiny(fluid=blocks)
+    err = one_error(d, "particles.dx: the scene would hold about 6e+03 particles",
+                    "fluid[0]: 2e+03, fluid[1]: 2e+03, fluid[2]: 2e+03", "is dx right?")
+    assert "0.00466 GiB are available" in err
+    out = tmp_path / "out"
+    d["output"] = {"dir": str(out)}
+    path = tmp_path / "s.toml"
+    path.write_text(dumps_toml(d))
+    assert main(["run", str(path)]) == 2
+    assert not out.exists()

@@ -112,6 +112,11 @@ def atomic_write(
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, target)
+    except OSError as exc:
+        _unlink_quietly(tmp)
+        if exc.filename is None and exc.errno is not None:  # name the file (a full disk)
+            raise OSError(exc.errno, exc.strerror or str(exc), str(target)) from exc
+        raise
     except BaseException:
         _unlink_quietly(tmp)
         raise
@@ -152,6 +157,11 @@ def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
             raise FileNotFoundError(f"{tmp} was not created while writing {target}")
         _fsync_file(tmp)
         os.replace(tmp, target)
+    except OSError as exc:
+        _unlink_quietly(tmp)
+        if exc.filename is None and exc.errno is not None:  # name the file (a full disk)
+            raise OSError(exc.errno, exc.strerror or str(exc), str(target)) from exc
+        raise
     except BaseException:
         _unlink_quietly(tmp)
         raise
@@ -169,6 +179,19 @@ def _json_default(obj: Any) -> Any:
     raise TypeError(f"object of type {type(obj).__name__} is not JSON serialisable")
 
 
+def _strict(obj: Any) -> Any:
+    """``obj`` with every non-finite float replaced by None (strict JSON has no NaN)."""
+    if isinstance(obj, float | np.floating):
+        return float(obj) if np.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _strict(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_strict(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _strict(obj.tolist())
+    return obj
+
+
 def write_json_atomic(path: str | os.PathLike[str], obj: Any) -> None:
     """Write `obj` as JSON, atomically.
 
@@ -178,12 +201,13 @@ def write_json_atomic(path: str | os.PathLike[str], obj: Any) -> None:
         Destination file.
     obj : Any
         JSON-compatible data. NumPy scalars and arrays (and paths) are converted to
-        Python numbers, lists and strings.
+        Python numbers, lists and strings; NaN and infinities to null (strict JSON).
 
     Notes
     -----
     ``indent=2`` and sorted keys keep the files diff-friendly and reproducible.
     """
     with atomic_write(path, "w") as f:
-        json.dump(obj, f, indent=2, sort_keys=True, default=_json_default)
+        json.dump(_strict(obj), f, indent=2, sort_keys=True, default=_json_default,
+                  allow_nan=False)
         f.write("\n")

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import errno
 import hashlib
+import io
 import json
 import logging
 import os
@@ -35,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from .atomic import atomic_path
+from .atomic import atomic_write
 
 __all__ = [
     "FORMAT",
@@ -172,7 +173,12 @@ def save_checkpoint(path: str | os.PathLike[str], state: Mapping[str, Any]) -> N
     arrays, attrs, scene_toml = _validate_state(target, state)
     attrs_json = json.dumps(attrs, sort_keys=True)
 
-    with atomic_path(target) as tmp, h5py.File(tmp, "w", track_order=True) as f:
+    # The file is built in memory and written by Python in one piece: HDF5 reports a
+    # failed write (a full disk) only when it flushes, from a destructor, and can crash
+    # there; a Python write raises a clean OSError, and atomic_write removes its
+    # temporary file.
+    buf = io.BytesIO()
+    with h5py.File(buf, "w", track_order=True) as f:
         f.attrs["format"] = FORMAT
         f.attrs["format_version"] = np.int64(FORMAT_VERSION)
         f.attrs["pysph_frac_version"] = _package_version()
@@ -189,6 +195,8 @@ def save_checkpoint(path: str | os.PathLike[str], state: Mapping[str, Any]) -> N
             grp_particles.create_dataset(name, data=arr)
 
         f.create_dataset("scene_toml", data=scene_toml, dtype=h5py.string_dtype("utf-8"))
+    with atomic_write(target, "wb") as fh:
+        fh.write(buf.getbuffer())
 
 
 def _check_format(f: Any, path: Path) -> None:
