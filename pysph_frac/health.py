@@ -22,8 +22,9 @@ Classes:
   particle beyond a wall surface by more than ``wall_depth`` × h.  Checked every
   ``wall_every`` steps.
 - ``dt``: the time step fell below ``dt_collapse`` × its first value, a fixed step is
-  above the adaptive stability limit, or the steps still needed to reach t_end at the
-  present dt exceed ``max_steps``.
+  above the adaptive stability limit, the fastest particle moves more than
+  ``max_step_dx`` × dx in a step (it can tunnel through a wall), or the steps still
+  needed to reach t_end at the present dt exceed ``max_steps``.
 
 Cost (measured, docs/stability.md): the per-step checks are a few NumPy passes over the
 fluid arrays; the wall check is a density pass over the near-wall rows.
@@ -102,6 +103,8 @@ class HealthMonitor(Component):
               default=1e-3, low=0.0, low_open=True, high=1.0),
         Param("max_steps", "", "most steps a run may still need at its present dt",
               default=1e8, low=1.0),
+        Param("max_step_dx", "1", "largest displacement per step of the fastest particle, "
+              "in dx", default=0.5, low=0.0, low_open=True),
     )
 
     def __init__(self, outside: Callable[[np.ndarray], np.ndarray] | None = None,
@@ -117,6 +120,7 @@ class HealthMonitor(Component):
         self.mass0: float | None = None
         self.dt0: float | None = None
         self.checked = 0
+        self._wall_due = False
         self.stopped: str | None = None
         self._t_end: float | None = None
         self._stop_step: int | None = None
@@ -204,8 +208,12 @@ class HealthMonitor(Component):
                            f"about {need / c:.2g} x the steps where the acoustic limit sets dt")
         if self.dt != "off":
             self._check_dt(sim)
-        if self.wall != "off" and sim.step % self.wall_every == 0:
-            self._check_wall(sim)
+        if self.wall != "off" and (sim.step % self.wall_every == 0 or self._wall_due):
+            # the check reads the neighbour list; after an insertion or a removal it is
+            # stale until the next step, so the check waits for that step
+            self._wall_due = not sim.nlist.valid
+            if not self._wall_due:
+                self._check_wall(sim)
 
     def _check_dt(self, sim: Any) -> None:
         dt = float(sim.dt)
@@ -221,6 +229,13 @@ class HealthMonitor(Component):
             if fixed > lim:
                 self._flag(sim, "dt", fixed / lim, f"the fixed dt = {fixed:.3g} s is "
                            f"{fixed / lim:.3g} x the stability limit {lim:.3g} s")
+        if sim.dx and len(sim.fluid_idx):
+            ps, f = sim.particles, sim.fluid_idx
+            vmax = float(np.sqrt(np.max(np.einsum("ij,ij->i", ps.v[f], ps.v[f]))))
+            if vmax * dt > self.max_step_dx * sim.dx:
+                self._flag(sim, "dt", vmax * dt / sim.dx,
+                           f"the fastest particle moves {vmax * dt / sim.dx:.3g} dx per step "
+                           f"(> {self.max_step_dx:g} dx: it can pass through a wall)")
         left = math.inf if self._t_end is None else (self._t_end - sim.time) / dt
         if self._stop_step is not None:
             left = min(left, self._stop_step - sim.step)
@@ -271,7 +286,8 @@ class HealthMonitor(Component):
         # checkpoint attributes are flat: the whole record as one JSON string
         return {"json": json.dumps({"counts": self.counts, "worst": self.worst,
                                     "first": self.first, "mass0": self.mass0,
-                                    "dt0": self.dt0, "checked": self.checked})}
+                                    "dt0": self.dt0, "checked": self.checked,
+                                    "wall_due": self._wall_due})}
 
     def restore(self, st: dict[str, Any]) -> None:
         if "json" not in st:      # a checkpoint written before the monitor existed
@@ -283,6 +299,7 @@ class HealthMonitor(Component):
         self.mass0 = d.get("mass0")
         self.dt0 = d.get("dt0")
         self.checked = int(d.get("checked", 0))
+        self._wall_due = bool(d.get("wall_due", False))
 
 
 __all__ = ["HealthMonitor", "HealthStop", "CLASSES", "ACTIONS", "DEFAULT_ACTIONS"]

@@ -352,6 +352,11 @@ class CompressibilityMonitor(Reporter):
         self.startup = float(startup)
         self.rows: list[list[float]] = []
 
+    def due(self, sim: Simulation) -> bool:
+        # the statistics read the neighbour list: after a source added or removed
+        # particles it is stale until the next step, so the sample waits for that step
+        return super().due(sim) and sim.nlist.valid
+
     def report(self, sim: Simulation) -> None:
         c = compressibility(sim)
         c["t"] = sim.time

@@ -55,6 +55,12 @@ class VerletNeighbours:
         self._near_wall: NeighbourList | None = None
         self._has_solid_nbr: np.ndarray | None = None
 
+    @property
+    def valid(self) -> bool:
+        """Whether the lists index the present particles (False after an insertion or a
+        removal, until the next step rebuilds them)."""
+        return self.x_build is not None
+
     def needs_rebuild(self, ps: ParticleSet, fluid_idx: np.ndarray, domain: Domain) -> bool:
         if self.x_build is None or self.x_build.shape != ps.x.shape:
             return True

@@ -128,3 +128,23 @@ def test_pair_potential_is_minus_integral_of_force(shape):
                   points=[p for p in (h / 3, h / 2) if ri < p], epsabs=1e-16)[0] for ri in r]
     np.testing.assert_allclose(U(r), exact, rtol=0, atol=1e-8 * np.max(np.abs(exact)))
     assert U(np.array([h]))[0] == 0.0
+
+
+def test_energy_budget_matches_the_independent_sums(periodic_box, const):
+    """pysph_frac.analysis.energy_budget (Gauss-Legendre e(rho), trapezoid U, k-d tree
+    pairs) against the closed-form Tait energy, Simpson's U and the reference pairs."""
+    from pysph_frac.analysis.energy import energy_budget
+
+    force = pf.PairwiseForce2019(s_ff=const.S_FF)
+    sim = periodic_box(n=10, perturb=0.05, v_sigma=0.05, seed=1, mu=0.0, force=force)
+    sim.attach()
+    sim.run(n_steps=5)
+    ps, dom = sim.particles, sim.domain
+    U = _pair_potential(force, sim.h, const.S_FF)
+    _, _, _, r = ref.pairs(ps.x, sim.h, dom.lo, dom.hi, dom.periodic)
+    e = energy_budget(sim)
+    assert e["kinetic"] == pytest.approx(sim.kinetic_energy(), rel=1e-12)
+    assert e["internal"] == pytest.approx(
+        float(np.sum(ps.m * _internal_energy(sim.eos, ps.rho))), rel=1e-9)
+    assert e["pair"] == pytest.approx(0.5 * float(np.sum(U(r))), rel=1e-5)
+    assert e["gravity"] == 0.0

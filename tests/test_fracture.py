@@ -454,6 +454,42 @@ def test_fluid_leaving_through_the_outlet_does_not_snap():
     assert vmax < 0.3 * 5.0
 
 
+def test_monitors_wait_for_the_list_after_a_removal(tmp_path):
+    """After an outlet removes particles the neighbour list is stale until the next step:
+    the compressibility monitor and the health monitor's wall check, due at every step
+    here, wait for it instead of indexing removed particles (a sweep case once failed
+    with an IndexError at such a step)."""
+    from pysph_frac.liquid import CompressibilityMonitor
+    from pysph_frac.sources import Outlet
+
+    d = {
+        "run": {"name": "fall", "t_end": 1.0},
+        "output": {"vtu_every": 0.0},
+        "domain": {"lo": [0.0, 0.0, -8e-3], "hi": [2.4e-3, 2.4e-3, 4e-3],
+                   "periodic": [True, True, False]},
+        "particles": {"dx": 2e-4},
+        "fluid": [{"shape": "box", "lo": [0.0, 0.0, -1.2e-3], "hi": [2.4e-3, 2.4e-3, 1.2e-3],
+                   "velocity": [0.0, 0.0, -0.5]}],
+        # solids below the fluid: in cell order they come first, so a stale fluid row
+        # index points past the end of the arrays after a removal
+        "solid": [{"shape": "box", "lo": [0.0, 0.0, -7.6e-3], "hi": [2.4e-3, 2.4e-3, -7e-3]}],
+        "eos": {"c": 5.0},
+    }
+    sim = scene_from_dict(d).make_simulation(threads=1)
+    sim.health.wall_every = 1
+    out = Outlet(2, -1e-3, flow_sign=-1, buffer=0.0)
+    sim.sources.append(out)
+    mon = CompressibilityMonitor(tmp_path, every_time=1e-9)
+    sim.add_reporter(mon)
+    removals = 0
+    while removals < 2:
+        n = out.removed
+        sim.run(n_steps=1)
+        removals += out.removed > n
+    assert len(mon.rows) >= sim.step - 2        # every step but those after a removal
+    assert sim.health.checked == sim.step
+
+
 def test_compressibility_monitor_writes_its_samples(tmp_path):
     """The monitor samples every compressibility_every s, writes the CSV and the maxima
     (overall and after the start-up) atomically, and carries its rows in the state."""

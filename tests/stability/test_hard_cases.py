@@ -1,0 +1,137 @@
+"""The stability suite: hard cases either keep the invariants or are flagged by the
+health monitor (docs/stability.md has the table of what each case does).
+
+Every case keeps, whatever its flags: a finite state, the exact mass account, and an
+energy budget (kinetic + EOS internal + gravity + pair potential) that does not rise by
+more than 10 % of the energy in play, unless the monitor flags the time step.
+``pytest -m stability`` runs the whole suite; the cases without ``slow`` are part of the
+default run.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import hard_cases as H
+
+pytestmark = pytest.mark.stability
+
+
+def _kept(o: H.Outcome) -> None:
+    assert o.finite, o
+    assert o.mass_error <= 1e-12, o
+    assert o.energy_rise <= 0.1, o
+
+
+@pytest.mark.parametrize("v,c", [(1.0, 2.5), (4.0, 2.5), (2.0, 10.0)])
+def test_impact_is_flagged_beyond_the_weakly_compressible_range(v, c):
+    """A drop hitting a wall: the water-hammer compression is about v/c, so each of these
+    (v/c >= 0.2) is beyond the 10 % compression limit and is flagged; v/c > 0.3 is
+    flagged as Mach too.  At 4 m/s with c = 2.5 m/s fluid is pushed into the wall and
+    the monitor says so."""
+    o = H.impact(v, c)
+    _kept(o)
+    assert "density" in o.flagged and o.max_compression > 0.1
+    assert "mach" in o.flagged
+    if v / c > 1.0:
+        assert "wall" in o.flagged and o.wall_depth_dx > 1.0
+    else:
+        assert "wall" not in o.flagged
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("v,c", [(2.0, 2.5), (1.0, 10.0), (4.0, 10.0)])
+def test_impact_more_speeds(v, c):
+    o = H.impact(v, c)
+    _kept(o)
+    assert {"density", "mach"} <= o.flagged
+    assert "wall" not in o.flagged
+
+
+def test_sound_speed_far_too_low_is_flagged():
+    o = H.low_sound_speed(0.5, 1.0)
+    _kept(o)
+    assert {"density", "mach"} <= o.flagged and o.max_mach > 1.0
+
+
+def test_fixed_dt_ten_times_too_large_is_flagged_and_blows_up():
+    o = H.fixed_dt_too_large(10.0)
+    msg = o.conditions["dt"]["message"]
+    assert "stability limit" in msg and o.conditions["dt"]["first_step"] == 1
+    # what the flag warns of: the energy grows without bound and fluid leaves the box
+    assert o.energy_rise > 10.0 or not o.finite
+    assert o.mass_error <= 1e-12
+
+
+def test_free_drop_with_five_times_the_cohesion():
+    """Relaxed at s_ff, then given 5 s_ff: it contracts violently (flagged) but keeps the
+    energy account, which shows the pair potential is conservative."""
+    o = H.strong_cohesion(5.0)
+    _kept(o)
+    assert "density" in o.flagged
+
+
+@pytest.mark.parametrize("thickness", [1, 2])
+def test_thin_films_on_a_wall_hold(thickness):
+    """Films 1 and 2 cells thick, gravity along the wall: nothing flagged, no fluid centre
+    below the interface."""
+    o = H.film(thickness)
+    _kept(o)
+    assert o.flagged == set()
+    assert o.wall_depth_dx < 0.5
+
+
+def test_two_drops_merging():
+    """At c = 2.5 m/s the coalescence of two drops that touch at 0.1 m/s is flagged: the
+    cut-support layers meet, their EOS tension releases, and single particles are
+    compressed by about 20 %."""
+    o = H.merging_drops(2.5)
+    _kept(o)
+    assert "density" in o.flagged
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("ratio,name", [(1.4, "theta ~ 10 deg"), (0.1, "theta ~ 150 deg")])
+def test_very_wetting_and_very_non_wetting_walls(ratio, name):
+    o = H.wetting(ratio, name)
+    _kept(o)
+    assert "wall" not in o.flagged and o.wall_depth_dx < 1.0
+
+
+def test_restart_in_the_middle_of_a_drop_snapping_off_is_bitwise():
+    """A drop torn apart: checkpoint state taken while the neck thins, a fresh simulation
+    resumed from it ends bitwise where the uninterrupted one does."""
+    sim = H.snapping_drop()
+    sim.run(t_end=2e-3)
+    state = sim.get_state()
+    sim.run(t_end=4e-3)
+    again = H.snapping_drop()
+    again.set_state(state)
+    again.run(t_end=4e-3)
+    assert again.step == sim.step
+    for k in ("x", "v", "rho"):
+        assert np.array_equal(getattr(again.particles, k), getattr(sim.particles, k)), k
+    assert again.health.summary()["conditions"] == sim.health.summary()["conditions"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("overrides,name,fast", [
+    ({"injection.Q": 2.4e-4}, "default fracture at 20 x Q", True),
+    ({"fracture.roughness": "self_affine", "fracture.rough_D": 2e-2,
+      "injection.Q": 4.8e-5}, "rough D = 20 mm, 4 x Q", True),
+    ({"fracture.roughness": "self_affine", "fracture.rough_D": 2e-2,
+      "injection.Q": 1.2e-6}, "rough D = 20 mm, Q / 10", False),
+    ({"fracture.inclination": 60.0}, "inclined at 60 deg", False),
+])
+def test_fracture_hard_cases(overrides, name, fast):
+    """The default fracture pushed out of its range.  The fast inlets (q = 10 and 2 m/s at
+    c = 5 m/s) are flagged for the Mach number and the compression, and fluid they drive
+    into the walls is flagged too; the slow and inclined ones keep out of the walls and
+    below Mach 0.35 (their flags are the start-up's, as in the default scene)."""
+    o = H.fracture_scene(overrides, 4e-3, name)
+    assert o.finite and o.mass_error <= 1e-9
+    if fast:
+        assert {"mach", "density"} <= o.flagged and o.max_mach > 1.0
+    else:
+        assert "wall" not in o.flagged and o.max_mach < 0.35
