@@ -10,10 +10,9 @@ default run.
 
 from __future__ import annotations
 
+import hard_cases as H
 import numpy as np
 import pytest
-
-import hard_cases as H
 
 pytestmark = pytest.mark.stability
 
