@@ -40,11 +40,12 @@ def test_impact_is_flagged_beyond_the_weakly_compressible_range(v, c):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("v,c", [(2.0, 2.5), (1.0, 10.0), (4.0, 10.0)])
+@pytest.mark.parametrize("v,c", [(2.0, 2.5), (1.0, 10.0), (4.0, 10.0), (1.0, 20.0)])
 def test_impact_more_speeds(v, c):
     o = H.impact(v, c)
     _kept(o)
-    assert {"density", "mach"} <= o.flagged
+    assert "density" in o.flagged
+    assert ("mach" in o.flagged) == (c < 20.0)     # 1 m/s at c = 20 m/s: Mach 0.26
     assert "wall" not in o.flagged
 
 
@@ -91,9 +92,20 @@ def test_two_drops_merging():
 
 
 @pytest.mark.slow
+def test_merging_speed_scales_with_the_sound_speed():
+    """The coalescence is driven by the EOS tension of the cut supports, of order
+    rho0 c^2 / gamma: its fastest particles move at a fraction of c, not at the approach
+    speed (measured 0.73, 1.6, 1.9 m/s at c = 2.5, 5, 10 m/s)."""
+    vmax = {c: H.merging_drops(c).max_mach * c for c in (2.5, 5.0, 10.0)}
+    assert vmax[2.5] < vmax[5.0] < vmax[10.0]
+    assert all(v > 5 * 0.1 for v in vmax.values())
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("c", [2.5, 5.0])
 @pytest.mark.parametrize("ratio,name", [(1.4, "theta ~ 10 deg"), (0.1, "theta ~ 150 deg")])
-def test_very_wetting_and_very_non_wetting_walls(ratio, name):
-    o = H.wetting(ratio, name)
+def test_very_wetting_and_very_non_wetting_walls(ratio, name, c):
+    o = H.wetting(ratio, name, c)
     _kept(o)
     assert "wall" not in o.flagged and o.wall_depth_dx < 1.0
 
