@@ -103,7 +103,7 @@ def test_merging_speed_scales_with_the_sound_speed():
 
 @pytest.mark.slow
 @pytest.mark.parametrize("c", [2.5, 5.0])
-@pytest.mark.parametrize("ratio,name", [(1.4, "theta ~ 10 deg"), (0.1, "theta ~ 150 deg")])
+@pytest.mark.parametrize("ratio,name", [(1.4, "s_sf/s_ff = 1.4"), (0.1, "s_sf/s_ff = 0.1")])
 def test_very_wetting_and_very_non_wetting_walls(ratio, name, c):
     o = H.wetting(ratio, name, c)
     _kept(o)
