@@ -7,6 +7,8 @@ Built-in EOS map to compiled per-particle loops.  A user subclass that overrides
 
 from __future__ import annotations
 
+from abc import abstractmethod
+
 import numpy as np
 
 from . import _core
@@ -18,14 +20,22 @@ _C = Param("c", "m/s", "numerical speed of sound", default=2.5, low=0.0, low_ope
 
 
 class EquationOfState(Component):
-    """Base class: ``pressure(rho)`` [Pa] from density [kg/m^3]; ``c`` [m/s] sets the CFL."""
+    """Base class: ``pressure(rho)`` [Pa] from density [kg/m^3]; ``c`` [m/s] sets the CFL.
+
+    Contract: P(ρ0) = 0 and dP/dρ > 0 at ρ0 (checked when the Simulation is made).
+    :meth:`apply` is called once per step on the whole array of fluid (and active solid)
+    densities; a subclass that overrides only :meth:`pressure` is evaluated vectorised in
+    NumPy, per particle, never per pair.  Parameters are read at every call, so they may
+    be changed between steps.
+    """
 
     registry_kind = "eos"
     params = (_RHO0, _C)
     _compiled = False
 
-    def pressure(self, rho: np.ndarray) -> np.ndarray:  # pragma: no cover - abstract
-        raise NotImplementedError
+    @abstractmethod
+    def pressure(self, rho: np.ndarray) -> np.ndarray:
+        """P(ρ) [Pa], vectorised."""
 
     def density(self, p: np.ndarray) -> np.ndarray:
         """Inverse of pressure(), by Newton iteration (override for closed forms)."""

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import logging
 import math
+from abc import abstractmethod
 
 import numpy as np
 from scipy import integrate
@@ -29,7 +30,10 @@ FLUID, SOLID = 0, 1
 class InteractionForce(Component):
     """Base class: dimensionless ``shape(r, h)`` and strengths s_ff, s_sf [N].
 
-    Solid-solid pairs are never evaluated (solids are fixed).
+    Solid-solid pairs are never evaluated (solids are fixed).  Contract:
+    ``Simulation.attach`` calls :meth:`compiled` once (a built-in shape maps to an
+    analytic evaluator, any other is tabulated); a strength changed after attach is
+    passed on to the compiled twin by the Simulation.
     """
 
     registry_kind = "force"
@@ -39,8 +43,9 @@ class InteractionForce(Component):
     )
     _compiled_kind: int | None = None
 
-    def shape(self, r: np.ndarray, h: float) -> np.ndarray:  # pragma: no cover
-        raise NotImplementedError
+    @abstractmethod
+    def shape(self, r: np.ndarray, h: float) -> np.ndarray:
+        """Dimensionless f(r) (positive: repulsion), vectorised, 0 for r >= h."""
 
     def strength_matrix(self) -> np.ndarray:
         """s indexed [phase_i, phase_j] (0 fluid, 1 solid) [N]."""

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from abc import abstractmethod
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -16,18 +17,29 @@ if TYPE_CHECKING:  # pragma: no cover
 
 
 class Integrator(Component):
-    """Base class: ``predict`` before the force update, ``correct`` after, ``next_dt``."""
+    """Base class: ``predict`` before the force update, ``correct`` after, ``next_dt``.
+
+    Contract, per step (``Simulation.advance``): ``predict(sim, dt)`` moves the particles
+    ``sim.moving_idx`` (the fluid) and must set ``sim.particles.vest``, the velocity the
+    viscous term reads at the new positions; then the Simulation updates densities,
+    walls and accelerations ``sim.particles.a`` [m/s^2]; ``correct(sim, dt)`` completes
+    the velocities; ``next_dt(sim)`` [s] returns the next step (finite, > 0).  Its
+    parameters are read at every call.
+    """
 
     registry_kind = "integrator"
 
-    def predict(self, sim: Simulation, dt: float) -> None:  # pragma: no cover
-        raise NotImplementedError
+    @abstractmethod
+    def predict(self, sim: Simulation, dt: float) -> None:
+        """Positions and the estimated velocity ``vest`` before the force update."""
 
-    def correct(self, sim: Simulation, dt: float) -> None:  # pragma: no cover
-        raise NotImplementedError
+    @abstractmethod
+    def correct(self, sim: Simulation, dt: float) -> None:
+        """Velocities after the force update."""
 
-    def next_dt(self, sim: Simulation) -> float:  # pragma: no cover
-        raise NotImplementedError
+    @abstractmethod
+    def next_dt(self, sim: Simulation) -> float:
+        """The next time step [s]."""
 
 
 @register("integrator", "verlet")

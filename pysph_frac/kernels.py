@@ -13,12 +13,19 @@ from __future__ import annotations
 
 import logging
 import math
+from abc import abstractmethod
 
 import numpy as np
 
 from . import _core
-from .params import Component, Param
+from .params import Component, Param, ParameterError
 from .registry import register
+
+
+def _simpson(y: np.ndarray, x: np.ndarray) -> float:
+    from scipy.integrate import simpson
+
+    return float(simpson(y, x=x))
 
 log = logging.getLogger(__name__)
 
@@ -32,6 +39,10 @@ class Kernel(Component):
     functions that vanish for :math:`r \ge h`, with :math:`\int W\,dV = 1`.
     The compiled loops use W and :math:`F(r) = \frac{1}{r}\frac{\partial W}{\partial r}`
     (finite at r = 0), so that :math:`\nabla_i W_{ij} = F(r_{ij})\,\mathbf r_{ij}`.
+
+    Contract: ``Simulation.attach`` calls :meth:`check` (normalisation and a gradient that
+    belongs to W, each within 1e-3) and :meth:`compiled` once; nothing is called per step
+    or per pair.  ``h`` [m] cannot change after attach (the neighbour lists depend on it).
     """
 
     registry_kind = "kernel"
@@ -39,11 +50,13 @@ class Kernel(Component):
     #: compiled analytic twin (``_core`` kind id) of this exact class, or None
     _compiled_kind: int | None = None
 
-    def w(self, r: np.ndarray) -> np.ndarray:  # pragma: no cover - abstract
-        raise NotImplementedError
+    @abstractmethod
+    def w(self, r: np.ndarray) -> np.ndarray:
+        """W(r) [m^-3], vectorised, 0 for r >= h."""
 
-    def dwdr(self, r: np.ndarray) -> np.ndarray:  # pragma: no cover - abstract
-        raise NotImplementedError
+    @abstractmethod
+    def dwdr(self, r: np.ndarray) -> np.ndarray:
+        """dW/dr [m^-4], vectorised, 0 for r >= h; the derivative of :meth:`w`."""
 
     def fr(self, r: np.ndarray) -> np.ndarray:
         """(1/r) dW/dr, with the r -> 0 limit taken one part in 1e6 of h away."""
@@ -51,6 +64,36 @@ class Kernel(Component):
         eps = 1e-6 * self.h
         rr = np.maximum(r, eps)
         return np.where(r < self.h, self.dwdr(rr) / rr, 0.0)
+
+    def _fr_for_table(self, r: np.ndarray) -> np.ndarray:
+        """F = (1/r) dW/dr from this class's own maths.  A closed-form ``fr`` is used only
+        if it is defined with (or after) the ``dwdr`` in use: a subclass of a built-in
+        kernel that overrides ``w`` and ``dwdr`` must not inherit the built-in F."""
+        mro = type(self).__mro__
+        owner_d = next(c for c in mro if "dwdr" in c.__dict__)
+        owner_f = next(c for c in mro if "fr" in c.__dict__)
+        if owner_f is not Kernel and issubclass(owner_f, owner_d):
+            return self.fr(r)
+        return Kernel.fr(self, r)
+
+    def check(self) -> None:
+        """The contract, checked at attach: ∫ W dV = 1 and ∫_0^h dW/dr dr = −W(0), each
+        within 1e-3 (a gradient that does not belong to W fails the second)."""
+        r = np.linspace(0.0, self.h, 4001)
+        w = np.asarray(self.w(r), dtype=float)
+        d = np.asarray(self.dwdr(r), dtype=float)
+        name = type(self).__name__
+        if not (np.all(np.isfinite(w)) and np.all(np.isfinite(d))):
+            raise ParameterError(f"kernel {name}: w or dwdr is not finite on [0, h]")
+        norm = float(_simpson(4.0 * math.pi * r * r * w, r))
+        if abs(norm - 1.0) > 1e-3:
+            raise ParameterError(f"kernel {name}: the integral of W over its support is "
+                                 f"{norm:.6g}, must be 1 within 1e-3 (normalise w)")
+        jump = float(_simpson(d, r)) + float(w[0])
+        if abs(jump) > 1e-3 * abs(float(w[0])):
+            raise ParameterError(
+                f"kernel {name}: dwdr is not the derivative of w (the integral of dwdr over "
+                f"[0, h] is {jump - float(w[0]):.6g}, -W(0) = {-float(w[0]):.6g})")
 
     # -- compiled twin -------------------------------------------------------
     def uses_table(self) -> bool:
@@ -70,7 +113,7 @@ class Kernel(Component):
             return _core.CKernel(self._compiled_kind, self.h, self.alpha())
         r = np.linspace(0.0, self.h, n_table)
         w_tab = np.asarray(self.w(r), dtype=float)
-        fr_tab = np.asarray(self.fr(r), dtype=float)
+        fr_tab = np.asarray(self._fr_for_table(r), dtype=float)
         if not (np.all(np.isfinite(w_tab)) and np.all(np.isfinite(fr_tab))):
             raise ValueError(f"{type(self).__name__}: w or dwdr is not finite on [0, h]")
         err = self.tabulation_error(n_table)
@@ -86,12 +129,10 @@ class Kernel(Component):
 
     def tabulation_error(self, n_table: int = 8193, n_check: int = 20011) -> dict[str, float]:
         """Max error of the linear table relative to max|W| and max|F| on [0, h)."""
-        ck = _core.CKernel(
-            2, self.h, 0.0,
-            self.w(np.linspace(0, self.h, n_table)), self.fr(np.linspace(0, self.h, n_table)),
-        )
+        grid = np.linspace(0, self.h, n_table)
+        ck = _core.CKernel(2, self.h, 0.0, self.w(grid), self._fr_for_table(grid))
         r = np.linspace(0.0, self.h, n_check, endpoint=False)
-        w_ex, f_ex = self.w(r), self.fr(r)
+        w_ex, f_ex = self.w(r), self._fr_for_table(r)
         return {
             "w": float(np.max(np.abs(ck.w(r) - w_ex)) / np.max(np.abs(w_ex))),
             "fr": float(np.max(np.abs(ck.fr(r) - f_ex)) / np.max(np.abs(f_ex))),

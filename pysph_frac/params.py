@@ -11,6 +11,7 @@ from __future__ import annotations
 import difflib
 import math
 import re
+from abc import ABC
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, ClassVar
@@ -179,7 +180,7 @@ def validate_table(
     return values, errors
 
 
-class Component:
+class Component(ABC):  # noqa: B024 - the kinds below declare the abstract methods
     """Base of every pluggable component.
 
     Subclasses declare ``params``; ``__init__`` validates keyword arguments against
@@ -197,10 +198,33 @@ class Component:
         if errors:
             raise ParameterError("; ".join(errors))
         for k, v in values.items():
-            setattr(self, k, v)
+            object.__setattr__(self, k, v)
         self._validate()
 
-    def _validate(self) -> None:
+    def __setattr__(self, name: str, value: Any) -> None:
+        """Assigning a declared parameter validates it; once a Simulation has attached
+        the component, it is told (``_param_changed``) and either passes the new value on
+        to the compiled twin or refuses it with a ParameterError (the old value stays)."""
+        p = next((q for q in type(self).params if q.name == name), None)
+        if p is None:
+            object.__setattr__(self, name, value)
+            return
+        value = p.coerce(value, f"{type(self).__name__}.{name}")
+        old = self.__dict__.get(name, REQUIRED)
+        object.__setattr__(self, name, value)
+        try:
+            self._validate()
+            owner = self.__dict__.get("_owner")
+            if owner is not None:
+                owner._param_changed(self, name)
+        except ParameterError:
+            if old is REQUIRED:
+                object.__delattr__(self, name)
+            else:
+                object.__setattr__(self, name, old)
+            raise
+
+    def _validate(self) -> None:  # noqa: B027 - an optional hook
         """Cross-parameter checks (override); raise ParameterError."""
 
     def parameters(self) -> dict[str, Any]:

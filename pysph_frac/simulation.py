@@ -183,7 +183,11 @@ class Simulation:
         """Build compiled twins and the first neighbour list; compute a(t=0)."""
         if self._attached:
             return
+        self.kernel.check()
         self.ckernel = self.kernel.compiled(self.n_table)
+        for comp in (self.kernel, self.eos, self.force, self.wall, self.integrator, self.health):
+            if comp is not None:
+                object.__setattr__(comp, "_owner", self)
         self.cforce = self.force.compiled(self.h, self.n_table) if self.force else None
         self.nlist = VerletNeighbours(self.h, self.skin)
         self.domain.check_cutoff(self.nlist.cutoff)
@@ -207,6 +211,20 @@ class Simulation:
         self.fluid_idx = ps.indices(FLUID)
         self.solid_idx = ps.indices(SOLID)
         self.moving_idx = self.fluid_idx
+
+    def _param_changed(self, comp: Any, name: str) -> None:
+        """A component's parameter was assigned after attach: pass it on or refuse it."""
+        if comp is self.force:
+            self.cforce = self.force.compiled(self.h, self.n_table)
+        elif comp is self.kernel:
+            raise ParameterError(f"{type(comp).__name__}.{name}: the kernel cannot change "
+                                 "after the Simulation is attached (the neighbour lists and "
+                                 "the time step depend on it); build a new Simulation")
+        elif comp is self.eos:
+            check_eos(self.eos)          # read at every step: takes effect at the next one
+        elif comp is self.wall and name == "dx":
+            raise ParameterError(f"{type(comp).__name__}.dx cannot change after attach")
+        # integrator, wall and health parameters are read at every step
 
     def rebuild_due(self) -> bool:
         """Whether the next step rebuilds the neighbour list (at the current positions)."""
@@ -387,8 +405,8 @@ class Simulation:
 
     def _stateful(self) -> list[tuple[str, Any]]:
         """(key, object) of reporters/sources with state; keys are stable across runs."""
-        out: list[tuple[str, Any]] = [("health", self.health)]
-        seen: dict[str, int] = {"health": 1}
+        out: list[tuple[str, Any]] = [("health", self.health), ("wall", self.wall)]
+        seen: dict[str, int] = {"health": 1, "wall": 1}
         for obj in self.reporters + self.sources:
             if getattr(obj, "state", None) is None:
                 continue

@@ -7,7 +7,8 @@ A scene without solid particles gets :class:`NoWall` and does no wall work.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from abc import abstractmethod
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -35,6 +36,11 @@ _NO_SLIP = Param(
 class WallBoundary(Component):
     """Base class.  ``solid_pressure`` chooses how solid particles get a pressure.
 
+    Contract: ``setup(sim)`` once at attach; ``apply(sim)`` every step after the density
+    and pressure update and before the accelerations (it may move fluid particles and
+    change their velocities); ``state()``/``restore()`` carry its counters through a
+    checkpoint.  ``needs_solid_density`` says whether the solids' density is summed.
+
     The outermost layers of a finite wall lack kernel support behind them, so their
     summation density and EOS pressure are too low (docs/model.md §2 caveat).  The
     default 'clamp' uses max(P_EOS, 0), which removes the spurious suction on fluid
@@ -54,13 +60,21 @@ class WallBoundary(Component):
     needs_solid_density = True
 
     def setup(self, sim: Simulation) -> None:
-        """Called once when the Simulation is assembled."""
+        """Called once by ``Simulation.attach``."""
 
+    @abstractmethod
     def apply(self, sim: Simulation) -> None:
         """Enforce the boundary after the density/pressure update of a step."""
 
     def effects(self) -> list[str]:
         return []
+
+    def state(self) -> dict[str, Any]:
+        """What a restart needs beyond the particles (checkpointed; flat values)."""
+        return {}
+
+    def restore(self, st: dict[str, Any]) -> None:
+        """Inverse of :meth:`state`."""
 
 
 @register("wall", "none")
@@ -68,6 +82,9 @@ class NoWall(WallBoundary):
     """No wall treatment; solid particles (if any) still enter density and forces."""
 
     params = (_SOLID_P, _NO_SLIP)
+
+    def apply(self, sim: Simulation) -> None:
+        return
 
 
 @register("wall", "particles")
@@ -137,7 +154,8 @@ class ProximityRatioWall(WallBoundary):
         self._dx = self.dx if self.dx is not None else sim.dx
         if self._dx is None:
             raise ParameterError("ProximityRatioWall needs dx (give it, or Simulation(dx=...))")
-        self.n_bounced = 0        # cumulative count of bounce-backs
+        if not hasattr(self, "n_bounced"):   # (a restored checkpoint has set it already)
+            self.n_bounced = 0    # cumulative count of bounce-backs
         self.last_phi = None
 
     def effects(self) -> list[str]:
@@ -177,3 +195,9 @@ class ProximityRatioWall(WallBoundary):
                 vn = np.minimum(np.einsum("ij,ij->i", arr[i], nhat), 0.0)
                 arr[i] -= 2.0 * vn[:, None] * nhat
         self.n_bounced += int(len(i))
+
+    def state(self) -> dict[str, Any]:
+        return {"n_bounced": int(getattr(self, "n_bounced", 0))}
+
+    def restore(self, st: dict[str, Any]) -> None:
+        self.n_bounced = int(st.get("n_bounced", getattr(self, "n_bounced", 0)))

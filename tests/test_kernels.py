@@ -169,7 +169,9 @@ def test_tabulated_kernel_within_reported_error(cls):
     assert err["w"] < 1e-5 and err["fr"] < 1e-5
     ck = k.compiled()
     r = _r_probe(2)
-    w, fr = k.w(r), k.fr(r)
+    # F of the class's own maths: dW/dr / r (ScaledWendland inherits a closed-form fr
+    # from WendlandC2, which must not be used once dwdr is overridden)
+    w, fr = k.w(r), pf.Kernel.fr(k, r)
     ew = np.max(np.abs(ck.w(r) - w)) / np.max(np.abs(w))
     ef = np.max(np.abs(ck.fr(r) - fr)) / np.max(np.abs(fr))
     # the reported error is sampled on a grid; a random probe may land slightly closer to
@@ -387,3 +389,70 @@ def test_user_eos_uses_python_formula():
     eos.apply(rho, np.arange(3, dtype=np.int32), p, -math.inf, 1)
     np.testing.assert_allclose(p, 2.0 * ref.tait_pressure(rho, 1000.0, 2.5), rtol=1e-13,
                                atol=1e-12)
+
+
+class QuarticOnWendland(pf.WendlandC2):
+    """A quartic kernel written as a subclass of a built-in: its own w and dwdr, while
+    WendlandC2's closed-form fr is inherited (and must not be used)."""
+
+    def w(self, r):
+        return _quartic(self.h, r)
+
+    def dwdr(self, r):
+        return _quartic_d(self.h, r)
+
+
+class QuarticOnKernel(pf.Kernel):
+    def w(self, r):
+        return _quartic(self.h, r)
+
+    def dwdr(self, r):
+        return _quartic_d(self.h, r)
+
+
+def _quartic(h, r):
+    """W = 105/(4 pi h^3) (1 - q)^4: normalised, since 4 pi int_0^1 q^2 (1-q)^4 dq = 4 pi/105."""
+    q = np.asarray(r, dtype=float) / h
+    return np.where(q < 1, 105.0 / (4.0 * math.pi * h**3) * (1 - q) ** 4, 0.0)
+
+
+def _quartic_d(h, r):
+    q = np.asarray(r, dtype=float) / h
+    return np.where(q < 1, -4.0 * 105.0 / (4.0 * math.pi * h**3) * (1 - q) ** 3 / h, 0.0)
+
+
+def test_subclass_of_a_built_in_kernel_runs_on_its_own_gradient():
+    """Overriding w and dwdr of WendlandC2 gives the same compiled twin as the same maths
+    on Kernel: the built-in closed-form F is not inherited."""
+    a, b = QuarticOnWendland(h=H), QuarticOnKernel(h=H)
+    a.check()
+    b.check()
+    r = _r_probe(4)
+    ca, cb = a.compiled(), b.compiled()
+    assert np.array_equal(ca.fr(r), cb.fr(r)) and np.array_equal(ca.w(r), cb.w(r))
+    rr = np.linspace(0.05 * H, 0.95 * H, 50)
+    np.testing.assert_allclose(ca.fr(rr), _quartic_d(H, rr) / rr, rtol=1e-4)
+
+
+def test_kernel_contract_is_checked_at_attach():
+    class Unnormalised(pf.Kernel):
+        def w(self, r):
+            return 2.0 * _quartic(self.h, r)
+
+        def dwdr(self, r):
+            return 2.0 * _quartic_d(self.h, r)
+
+    class WrongGradient(pf.Kernel):
+        def w(self, r):
+            return _quartic(self.h, r)
+
+        def dwdr(self, r):
+            return 35.0 * _quartic_d(self.h, r)
+
+    for cls, needle in ((Unnormalised, "integral of W"), (WrongGradient, "not the derivative")):
+        x = np.zeros((1, 3))
+        ps = pf.ParticleSet.from_arrays(x, 1e-6)
+        sim = pf.Simulation(ps, pf.Domain([-1e-2] * 3, [1e-2] * 3), cls(h=H), pf.Tait())
+        with pytest.raises(pf.params.ParameterError, match=needle) as ei:
+            sim.attach()
+        assert cls.__name__ in str(ei.value)
