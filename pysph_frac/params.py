@@ -39,7 +39,8 @@ class Param:
     unit : SI unit ("m", "Pa s", "N", "1" for dimensionless, "" for non-physical).
     doc : one-line meaning.
     default : default value, or REQUIRED.
-    kind : "float", "int", "bool", "str", "vec3" (three floats), "floats" (list of floats).
+    kind : "float", "int", "bool", "str", "vec3" (three floats), "floats" (list of floats),
+        "strs" (list of strings).
     low, high : inclusive bounds unless low_open/high_open.
     choices : allowed values for "str".
     allow_inf : accept +inf (only where it means "no limit"); NaN and -inf never pass,
@@ -75,7 +76,8 @@ class Param:
             hb = "]" if (self.high is None and self.allow_inf) else (
                 ")" if (self.high is None or self.high_open) else "]")
             return f"{lb}{lo}, {hi}{hb}"
-        return {"vec3": "three numbers", "floats": "a list of numbers"}.get(self.kind, self.kind)
+        return {"vec3": "three numbers", "floats": "a list of numbers",
+                "strs": "a list of strings"}.get(self.kind, self.kind)
 
     def _check_range(self, x: float, where: str) -> None:
         bad = not math.isfinite(x) and not (
@@ -139,6 +141,16 @@ class Param:
                 self._check_range(float(v), f"{where}[{n}]")
                 out.append(float(v))
             return tuple(out)
+        if k == "strs":
+            if isinstance(value, str | bytes) or not isinstance(value, Sequence) or not all(
+                    isinstance(v, str) for v in value):
+                raise ParameterError(f"{where}: expected a list of strings, got {value!r}")
+            if self.pattern is not None:
+                for n, v in enumerate(value):
+                    if re.fullmatch(self.pattern, v) is None:
+                        raise ParameterError(f"{where}[{n}]: must be {self.pattern_doc}, "
+                                             f"got {v!r}")
+            return tuple(value)
         raise TypeError(f"unknown parameter kind {k!r}")
 
 

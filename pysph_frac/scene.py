@@ -86,7 +86,7 @@ from .health import HealthMonitor
 from .io.atomic import atomic_write
 from .params import REQUIRED, Param, ParameterError, suggest, validate_table
 from .particles import FLUID, SOLID, ParticleSet
-from .registry import lookup, names
+from .registry import load_plugins, lookup, names
 from .reporters import CheckpointReporter, ProgressReporter, SummaryReporter, VTKReporter
 from .simulation import Simulation
 from .sources import FEEDS
@@ -214,6 +214,10 @@ _RUN = (
     Param("threads", "", "OpenMP threads (-1: all)", default=-1, kind="int", low=-1),
     Param("log_every", "s", "wall seconds between progress lines", default=10.0, low=0.0,
           low_open=True),
+    Param("plugins", "", "Python modules imported before the scene is read (they register "
+          "components: kernels, forces, EOS, walls, integrators)", default=(), kind="strs",
+          pattern=r"[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*",
+          pattern_doc="a dotted Python module name"),
 )
 _OUTPUT = (
     Param("dir", "", "output folder", default=None, kind="str", allow_none=True,
@@ -728,6 +732,14 @@ def _component(raw: Mapping[str, Any], section: str, dx: float | None,
 
 def _resolve(raw: dict[str, Any], source: str, text: str) -> Scene:
     errors: list[str] = []
+    run_raw = raw.get("run")
+    if isinstance(run_raw, dict) and "plugins" in run_raw:
+        try:
+            mods = next(p for p in _RUN if p.name == "plugins").coerce(run_raw["plugins"],
+                                                                      "run.plugins")
+            load_plugins(mods)
+        except ParameterError as exc:
+            raise SceneError(source, [str(exc)]) from None
     for key in raw:
         if key not in SECTIONS:
             errors.append(f"{key}: unknown section{suggest(key, SECTIONS)}; allowed sections: "
@@ -1097,19 +1109,26 @@ def _flatten(d: Any, prefix: str = "") -> dict[str, Any]:
 
 
 #: keys that may differ between a checkpoint's scene and the scene that resumes it
-RESUME_FREE = ("run.", "output.dir")
+RESUME_FREE = ("run.", "output.dir", "health.")
 
 
 def scene_differences(old_toml: str, new_toml: str) -> list[str]:
     """Keys whose values differ between two resolved scenes, as ``key: old -> new``.
 
-    The [run] table (end time, steps, threads, logging) and output.dir may change
-    on a resume and are ignored.
+    The [run] table (end time, steps, threads, logging, plugins), output.dir and the
+    [health] table (what is watched, not what is simulated) may change on a resume and
+    are ignored.  The stored scene is resolved again first, so that a key added since
+    it was written, at its default, is not a difference.
     """
     try:
-        a = _flatten(tomllib.loads(old_toml))
+        tomllib.loads(old_toml)
     except tomllib.TOMLDecodeError as exc:
         return [f"stored scene is not valid TOML: {exc}"]
+    try:
+        old_toml = loads_scene(old_toml, "<stored scene>").resolved_toml()
+    except (SceneError, ParameterError, ValueError):
+        pass   # compare as stored
+    a = _flatten(tomllib.loads(old_toml))
     b = _flatten(tomllib.loads(new_toml))
     out = []
     for k in sorted(set(a) | set(b)):
