@@ -521,3 +521,27 @@ def test_compressibility_monitor_writes_its_samples(tmp_path):
     again = CompressibilityMonitor(tmp_path / "p", every_time=1e-3, startup=2e-3)
     again.restore(st)
     assert again.rows == mon.rows and again.next_time == mon.next_time
+
+
+@pytest.mark.parametrize("phi", [0.0, 30.0, 60.0])
+def test_fracture_gravity_and_hydraulics(phi):
+    """The scene's gravity is g (0, -sin phi, -cos phi) exactly (walls normal to y, flow
+    along -z), and the hydraulics use its component along the fracture: Q_crit =
+    K_s cos(phi) b d with K_s = rho g b^2 / (12 mu) (Eqs 22-23)."""
+    sc = _tiny(rough=False).with_overrides({"fracture.inclination": phi,
+                                            "fracture.g": 9.81})
+    sim = sc.make_simulation(threads=1)
+    p = math.radians(phi)
+    np.testing.assert_allclose(sim.gravity, 9.81 * np.array([0.0, -math.sin(p), -math.cos(p)]),
+                               rtol=0, atol=1e-15)
+    spec = sc.fracture["spec"]
+    mu = sc.config["viscosity"]["mu"]
+    hy = hydraulics(spec, 1000.0, mu)
+    b, d = spec.aperture, spec.width
+    K_s = 1000.0 * 9.81 * b * b / (12.0 * mu)
+    assert hy["K_s"] == pytest.approx(K_s, rel=1e-12)
+    assert hy["Q_crit"] == pytest.approx(K_s * math.cos(p) * b * d, rel=1e-12)
+    # and the stability line the run logs says the same
+    Q = sc.config["injection"]["Q"]
+    line = sc.stability_lines()[1]
+    assert ("unstable" not in line) == (Q > K_s * math.cos(p) * b * d)
