@@ -28,7 +28,7 @@ from pysph_frac import (
     WendlandC2,
 )
 from pysph_frac.analysis.energy import energy_budget
-from pysph_frac.calibration import WATER_GLASS, WATER_GLASS_COARSE
+from pysph_frac.calibration import WATER_GLASS_COARSE
 from pysph_frac.forces import SmoothPairwiseForce
 from pysph_frac.geometry.lattice import box_lattice, sphere_lattice
 from pysph_frac.geometry.walls import n_wall_layers
@@ -36,8 +36,11 @@ from pysph_frac.health import HealthMonitor, HealthStop
 from pysph_frac.kernels import support_from_n
 from pysph_frac.particles import FLUID, SOLID
 
-DX = WATER_GLASS["dx"]             # 0.2 mm
-N = WATER_GLASS["n_neighbours"]
+#: the liquid settings at 0.2 mm and c = 2.5 m/s, fixed here so that the suite's table
+#: (docs/stability.md) does not move when the presets are recalibrated
+LIQUID_025 = {"dx": 2e-4, "n_neighbours": 90.0, "s_ff": 9.27e-5, "s_sf": 7.05e-5}
+DX = LIQUID_025["dx"]             # 0.2 mm
+N = LIQUID_025["n_neighbours"]
 
 
 @dataclass
@@ -62,7 +65,7 @@ class Outcome:
 
 
 def force(s_factor: float = 1.0, ratio: float | None = None,
-          preset: dict[str, Any] = WATER_GLASS) -> SmoothPairwiseForce:
+          preset: dict[str, Any] = LIQUID_025) -> SmoothPairwiseForce:
     s_ff = preset["s_ff"] * s_factor
     r = preset["s_sf"] / preset["s_ff"] if ratio is None else ratio
     return SmoothPairwiseForce(s_ff=s_ff, s_sf=r * s_ff)
