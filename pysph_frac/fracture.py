@@ -16,10 +16,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .analysis.front import critical_flux, saturated_conductivity
 from .domain import Domain
 from .geometry.rough import HeightField, diamond_square, spectral_surface
 from .geometry.walls import n_wall_layers, rough_fracture_walls
+from .hydraulics import critical_flux, saturated_conductivity
 from .params import ParameterError
 from .sources import ConstantFluxInlet, Outlet
 

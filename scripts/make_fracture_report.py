@@ -57,10 +57,9 @@ from pysph_frac.analysis.plots import (
     plot_vstar,
 )
 from pysph_frac.io.atomic import atomic_write
+from pysph_frac.paper_data import PAPER_SETUP, PAPER_TIP
 from pysph_frac.sweep import (
     MANIFEST,
-    PAPER_SETUP,
-    PAPER_TIP,
     CaseResult,
     Sweep,
     assemble_tables,

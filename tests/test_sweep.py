@@ -16,13 +16,13 @@ import numpy as np
 import pytest
 
 from pysph_frac.analysis.front import FRONT_CSV
+from pysph_frac.paper_data import paper_column
 from pysph_frac.sweep import (
     DONE,
     SweepError,
     assemble_tables,
     case_name,
     load_sweep,
-    paper_column,
     run_sweep,
     sweep_from_dict,
 )

@@ -70,7 +70,7 @@ def save_figure(fig: Any, path: str | os.PathLike[str], dpi: int = 150) -> Path:
 
 
 def _paper_column(label: str) -> str | None:
-    from ..sweep import paper_column
+    from ..paper_data import paper_column
 
     return paper_column(label)
 
@@ -136,7 +136,7 @@ def plot_front_positions(times: Sequence[float] | np.ndarray, depths: np.ndarray
 def _vs_Q(series: Series, path: str | os.PathLike[str], what: str, ylabel: str,
           paper: bool, logy: bool, title: str | None, errors: Series | None,
           paper_Q_factor: float, paper_v_factor: float) -> Path:
-    from ..sweep import PAPER_TABLE1
+    from ..paper_data import PAPER_TABLE1
 
     fig = _figure()
     ax = fig.subplots()
@@ -251,7 +251,7 @@ def plot_vstar(series: Mapping[str, tuple[Sequence[float], Sequence[float]]],
     -------
     Path
     """
-    from ..sweep import NICHOLL_GLASS_2005, PAPER_TABLE2
+    from ..paper_data import NICHOLL_GLASS_2005, PAPER_TABLE2
     from .front import power_law_fit
 
     fig = _figure()
