@@ -122,6 +122,12 @@ class ProximityRatioWall(WallBoundary):
       (the paper's), which tilts towards the fluid bulk at contact lines.
       Default "solid".
     - ``dx``: the Δx of Eq 19 [m]; default: the Simulation's dx.
+    - ``stray_fraction``: a fluid particle near the wall with a fluid number density
+      below this fraction of the bulk's (0.2; the contact line of a sessile drop has at
+      least 0.36) carries no EOS tension.  Its summation density, half of it from the
+      solids, gives it the full Tait tension, which pulls it onto the wall, and every
+      bounce-back returns it at full speed: without this a single particle between
+      two walls gains speed without bound (docs/stability.md).
     - ``reflect``: "full" inverts the whole velocity, v -> -v (the paper's Eq 19);
       "normal" inverts only the component into the wall, v -> v - 2 min(v.n, 0) n,
       and keeps the tangential motion, so that a bounce at a moving contact line does
@@ -148,6 +154,10 @@ class ProximityRatioWall(WallBoundary):
         Param("reflect", "", "velocity after a bounce: 'full' (v -> -v, the paper's) or "
               "'normal' (only the component into the wall is inverted)", default="normal",
               kind="str", choices=("full", "normal")),
+        Param("stray_fraction", "1", "a fluid particle near a wall with a fluid number "
+              "density below this fraction of the bulk's (a stray particle or a cluster of a "
+              "few) carries no EOS tension: P = max(P, 0); 0: off", default=0.2, low=0.0,
+              high=1.0),
     )
 
     def setup(self, sim: Simulation) -> None:
@@ -176,6 +186,15 @@ class ProximityRatioWall(WallBoundary):
                               sim.n_threads, 1 if self.normal == "solid" else 0)
         phi = n_f / (n_f + n_s)
         n0 = sim.eos.rho0 / ps.m[rows.query]
+        if self.stray_fraction > 0:
+            # A stray particle at a wall sits at about half the bulk density (its solid
+            # neighbours), so the Tait EOS gives it the full tension -rho0 c^2/gamma, and
+            # P/rho^2 pulls it onto the wall; each bounce-back then returns it along the
+            # normal at its full speed: an energy pump (a single particle between two
+            # walls reached 33 m/s in 12 ms).  No EOS tension where there is no liquid.
+            stray = rows.query[n_f < self.stray_fraction * n0]
+            if len(stray):
+                ps.p[stray] = np.maximum(ps.p[stray], 0.0)
         hit = (phi < self.threshold) & (n_s > self.guard_solid_fraction * n0)
         self.last_phi = (rows.query, phi)
         if not np.any(hit):

@@ -270,3 +270,26 @@ def snapping_drop(v: float = 0.6) -> Simulation:
     sim = simulation(x, None, c=2.5, mu=1e-3)
     sim.particles.v[:, 0] = np.where(sim.particles.x[:, 0] > 0.0, v, -v)
     return sim
+
+
+def stray_between_walls(stray_fraction: float = 0.2, steps: int = 2000) -> Outcome:
+    """One fluid particle between two walls 3 dx apart (the coarse liquid settings,
+    c = 5 m/s), moving at 0.05 m/s across the gap."""
+    dx = 4e-4
+    h = support_from_n(dx, 90.0)
+    lay = n_wall_layers(h, dx)
+    b, w = 3 * dx, 12 * dx
+    walls = np.vstack([box_lattice([0, -lay * dx, 0], [w, 0, w], dx),
+                       box_lattice([0, b, 0], [w, b + lay * dx, w], dx)])
+    ps = ParticleSet.from_arrays(np.array([[0.5 * w, 0.5 * dx, 0.5 * w]]), 1000.0 * dx**3)
+    ps.v[0] = [0.0, 0.05, 0.0]
+    ps.add(walls, 1000.0 * dx**3, SOLID)
+    dom = Domain([0, -lay * dx - h, 0], [w, b + lay * dx + h, w], [True, False, True])
+    pre = WATER_GLASS_COARSE
+    sim = Simulation(ps, dom, WendlandC2(h=h), Tait(c=pre["c"]), mu=4.6e-3,
+                     force=SmoothPairwiseForce(s_ff=pre["s_ff"], s_sf=pre["s_sf"]),
+                     wall=ProximityRatioWall(stray_fraction=stray_fraction), n_threads=1,
+                     dx=dx)
+    sim.attach()
+    return run(f"stray particle between walls, stray_fraction = {stray_fraction:g}", sim,
+               steps * sim.dt, max_steps=steps)

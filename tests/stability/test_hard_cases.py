@@ -101,6 +101,21 @@ def test_merging_speed_scales_with_the_sound_speed():
     assert all(v > 5 * 0.1 for v in vmax.values())
 
 
+def test_a_stray_particle_between_walls_stays_slow():
+    """A lone particle at a wall sits at half the bulk density (its solid neighbours); the
+    Tait tension of that pulls it onto the wall and each bounce-back returns it at full
+    speed.  With the wall's stray-particle rule it carries no tension and settles in the
+    gap; without it (stray_fraction = 0) it pumps itself to tens of m/s, and the monitor
+    flags the Mach number."""
+    o = H.stray_between_walls(0.2)
+    # (no energy account here: the floored pressure is not the EOS the budget integrates)
+    assert o.finite and o.mass_error == 0.0
+    assert o.flagged == set() and o.max_mach < 0.05     # measured 0.11 m/s at most
+    bad = H.stray_between_walls(0.0)
+    assert "mach" in bad.flagged and bad.max_mach > 2.0
+    assert bad.energy_rise > 100.0
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("c", [2.5, 5.0])
 @pytest.mark.parametrize("ratio,name", [(1.4, "s_sf/s_ff = 1.4"), (0.1, "s_sf/s_ff = 0.1")])
