@@ -239,6 +239,15 @@ class Component(ABC):  # noqa: B024 - the kinds below declare the abstract metho
     def _validate(self) -> None:  # noqa: B027 - an optional hook
         """Cross-parameter checks (override); raise ParameterError."""
 
+    def state(self) -> dict[str, Any]:
+        """What an exact restart needs beyond the particles and the parameters (counters,
+        histories); stored in checkpoints, as flat values: numbers, strings, booleans or
+        lists of numbers.  Override with :meth:`restore`."""
+        return {}
+
+    def restore(self, st: dict[str, Any]) -> None:  # noqa: B027 - an optional hook
+        """Inverse of :meth:`state` (called when a checkpoint is loaded)."""
+
     def parameters(self) -> dict[str, Any]:
         """Current parameter values, for logs, summaries and checkpoints."""
         return {p.name: getattr(self, p.name) for p in self.params}

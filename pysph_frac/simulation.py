@@ -405,8 +405,10 @@ class Simulation:
 
     def _stateful(self) -> list[tuple[str, Any]]:
         """(key, object) of reporters/sources with state; keys are stable across runs."""
-        out: list[tuple[str, Any]] = [("health", self.health), ("wall", self.wall)]
-        seen: dict[str, int] = {"health": 1, "wall": 1}
+        comps = [("health", self.health), ("kernel", self.kernel), ("eos", self.eos),
+                 ("force", self.force), ("wall", self.wall), ("integrator", self.integrator)]
+        out: list[tuple[str, Any]] = [(k, c) for k, c in comps if c is not None]
+        seen: dict[str, int] = {k: 1 for k, _ in comps}
         for obj in self.reporters + self.sources:
             if getattr(obj, "state", None) is None:
                 continue

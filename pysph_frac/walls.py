@@ -69,12 +69,6 @@ class WallBoundary(Component):
     def effects(self) -> list[str]:
         return []
 
-    def state(self) -> dict[str, Any]:
-        """What a restart needs beyond the particles (checkpointed; flat values)."""
-        return {}
-
-    def restore(self, st: dict[str, Any]) -> None:
-        """Inverse of :meth:`state`."""
 
 
 @register("wall", "none")

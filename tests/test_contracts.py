@@ -168,3 +168,26 @@ def test_a_user_subclass_of_each_kind_runs_through_the_public_api():
                                rtol=1e-12)
     assert CountingWall.calls == 6          # once for a(t = 0) at attach, once per step
     assert sim.state_is_finite() and sim.health.summary()["stopped_on"] is None
+
+
+def test_a_user_component_state_is_part_of_the_checkpoint():
+    class CountingEuler(Euler):
+        def __init__(self, **kw):
+            super().__init__(**kw)
+            self.calls = 0
+
+        def correct(self, sim, dt):
+            super().correct(sim, dt)
+            self.calls += 1
+
+        def state(self):
+            return {"calls": self.calls}
+
+        def restore(self, st):
+            self.calls = int(st.get("calls", 0))
+
+    a = _drop(integrator=CountingEuler())
+    a.run(n_steps=7)
+    b = _drop(integrator=CountingEuler())
+    b.set_state(a.get_state())
+    assert b.integrator.calls == 7
