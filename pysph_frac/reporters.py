@@ -7,18 +7,29 @@ restarted run continues the output schedule exactly.
 
 from __future__ import annotations
 
+import csv
 import logging
 import math
 import os
 import sys
 import time as _time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from . import __version__, _core
-from .io.atomic import write_json_atomic
+from .analysis.front import (
+    FRONT_CSV,
+    FRONT_META,
+    front_depths,
+    load_front_csv,
+)
+from .io.atomic import atomic_write, write_json_atomic
 from .io.checkpoint import checkpoint_name, save_checkpoint
 from .io.vtu import PVDCollection, write_vtu
+from .particles import FLUID as _FLUID
 
 log = logging.getLogger(__name__)
 
@@ -285,5 +296,151 @@ class ProgressReporter(Reporter):
             self.bar.close()
 
 
+class FrontTracker(Reporter):
+    """Reporter writing the front position of every strip to ``front.csv``.
+
+    Columns ``time_s, depth_0, ..., depth_{n-1}`` (metres, NaN: no fluid in the strip);
+    see :func:`pysph_frac.analysis.front.front_depths` for the definition.  Sampling
+    follows the :class:`Reporter`
+    schedule (`every_time` s of simulated time, or `every_steps`); the first row is the
+    state at the start of a fresh run. The whole file is rewritten atomically at each report,
+    so a killed run leaves a complete file. ``front.json`` beside it records the geometry.
+
+    Restart: :meth:`state` stores the number of rows written; after :meth:`restore` the next
+    :meth:`start` keeps only those rows of the existing file (rows written after the
+    checkpoint are dropped) and, if a report was due at the checkpoint's step (the checkpoint
+    reporter ran first), writes it from the restored state; so the resumed file is the one
+    an uninterrupted run writes. A fresh tracker (nothing restored) starts a new file.
+
+    Parameters
+    ----------
+    out_dir : path
+        Folder of ``front.csv``.
+    every_time : float, optional
+        Sampling interval [s of simulated time].
+    n_sections, width_axis, flow_axis, x0, width, z_inlet, flow_sign, min_depth, max_depth,
+    periodic
+        As in :func:`front_depths`.
+    every_steps : int, optional
+        Sampling interval in steps (instead of, or as well as, `every_time`).
+    select : callable, optional
+        ``select(sim) -> bool mask`` over all particles, ANDed with ``phase == 0`` (fluid),
+        to exclude further particles (e.g. those held by the inlet).
+    filename : str, default "front.csv"
+    """
+
+    state_key = "FrontTracker"
+
+    def __init__(self, out_dir: str | os.PathLike[str], every_time: float | None = None,
+                 n_sections: int = 20, width_axis: int = 0, flow_axis: int = 2, *,
+                 x0: float = 0.0, width: float, z_inlet: float, flow_sign: int = -1,
+                 min_depth: float = 0.0, max_depth: float | None = None,
+                 periodic: bool = True, every_steps: int | None = None,
+                 select: Callable[[Any], np.ndarray] | None = None,
+                 filename: str = FRONT_CSV, min_neighbours: int = 0,
+                 radius: float = 0.0) -> None:
+        if every_time is None and every_steps is None:
+            raise ValueError("FrontTracker: give every_time (s) and/or every_steps")
+        super().__init__(every_time, every_steps)
+        if flow_sign not in (-1, 1):
+            raise ValueError(f"flow_sign must be -1 or +1, got {flow_sign!r}")
+        if not width > 0:
+            raise ValueError(f"width must be > 0 m, got {width!r}")
+        if n_sections < 1:
+            raise ValueError(f"n_sections must be >= 1, got {n_sections!r}")
+        if len({width_axis, flow_axis}) != 2 or not {width_axis, flow_axis} <= {0, 1, 2}:
+            raise ValueError("width_axis and flow_axis must be two different axes in 0..2")
+        self.out_dir = Path(out_dir)
+        self.path = self.out_dir / filename
+        self.n_sections = int(n_sections)
+        self.width_axis, self.flow_axis = int(width_axis), int(flow_axis)
+        self.x0, self.width, self.z_inlet = float(x0), float(width), float(z_inlet)
+        self.flow_sign = int(flow_sign)
+        self.min_depth = float(min_depth)
+        self.max_depth = None if max_depth is None else float(max_depth)
+        self.periodic = bool(periodic)
+        if min_neighbours < 0 or (min_neighbours > 0 and not radius > 0):
+            raise ValueError(f"FrontTracker: need min_neighbours >= 0 and radius > 0 m, got "
+                             f"{min_neighbours}, {radius}")
+        self.min_neighbours, self.radius = int(min_neighbours), float(radius)
+        self.select = select
+        self.rows: list[list[float]] = []
+        self._restored_rows: int | None = None
+
+    @property
+    def columns(self) -> list[str]:
+        """CSV header: ``time_s, depth_0, ..., depth_{n-1}``."""
+        return ["time_s"] + [f"depth_{i}" for i in range(self.n_sections)]
+
+    def depths(self, sim: Any) -> np.ndarray:
+        """Front depth per strip [m] of the current state of `sim`."""
+        ps = sim.particles
+        mask = np.asarray(ps.phase) == _FLUID
+        if self.select is not None:
+            mask &= np.asarray(self.select(sim), dtype=bool)
+        return front_depths(np.asarray(ps.x)[mask], n_sections=self.n_sections,
+                            width_axis=self.width_axis, flow_axis=self.flow_axis, x0=self.x0,
+                            width=self.width, z_inlet=self.z_inlet, flow_sign=self.flow_sign,
+                            min_depth=self.min_depth, max_depth=self.max_depth,
+                            periodic=self.periodic, min_neighbours=self.min_neighbours,
+                            radius=self.radius)
+
+    def start(self, sim: Any, t_end: float | None, stop_step: int | None) -> None:
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        if self._restored_rows is not None:
+            keep = self._restored_rows
+            rows: list[list[float]] = []
+            if self.path.exists():
+                t, d = load_front_csv(self.path)
+                if d.shape[1] == self.n_sections:
+                    rows = [[float(ti), *map(float, di)] for ti, di in zip(t, d, strict=True)]
+            # rows after the checkpoint's time are dropped as well (belt and braces)
+            tol = 1e-12 * max(abs(sim.time), 1e-300)
+            self.rows = [r for r in rows[:keep] if r[0] <= sim.time + tol]
+            self._restored_rows = None
+            self._write()
+            write_json_atomic(self.out_dir / FRONT_META, self.meta())
+            # A checkpoint written by a reporter placed before this one, at a step where both
+            # fire, holds this tracker's state from before its report of that step: report
+            # the restored state now, as the uninterrupted run did.
+            if self.due(sim) and (not self.rows or self.rows[-1][0] < sim.time):
+                self._fire(sim)
+            return
+        if self.index == 0:
+            self.rows = []
+        write_json_atomic(self.out_dir / FRONT_META, self.meta())
+        super().start(sim, t_end, stop_step)
+
+    def meta(self) -> dict[str, Any]:
+        """The geometry of the strips (written to ``front.json``)."""
+        return {"n_sections": self.n_sections, "width_axis": self.width_axis,
+                "flow_axis": self.flow_axis, "x0_m": self.x0, "width_m": self.width,
+                "z_inlet_m": self.z_inlet, "flow_sign": self.flow_sign,
+                "min_depth_m": self.min_depth, "max_depth_m": self.max_depth,
+                "periodic": self.periodic, "min_neighbours": self.min_neighbours,
+                "radius_m": self.radius, "every_time_s": self.every_time,
+                "every_steps": self.every_steps, "columns": self.columns}
+
+    def report(self, sim: Any) -> None:
+        self.rows.append([float(sim.time), *map(float, self.depths(sim))])
+        self._write()
+
+    def _write(self) -> None:
+        with atomic_write(self.path, "w") as f:
+            w = csv.writer(f, lineterminator="\n")
+            w.writerow(self.columns)
+            for r in self.rows:
+                w.writerow([repr(v) for v in r])
+
+    def state(self) -> dict[str, Any]:
+        st = super().state()
+        st["rows"] = len(self.rows)
+        return st
+
+    def restore(self, st: dict[str, Any]) -> None:
+        super().restore(st)
+        self._restored_rows = int(st.get("rows", self.index))
+
+
 __all__ = ["Reporter", "VTKReporter", "CheckpointReporter", "SummaryReporter",
-           "ProgressReporter", "summary"]
+           "ProgressReporter", "FrontTracker", "summary"]

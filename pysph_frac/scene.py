@@ -87,7 +87,13 @@ from .io.atomic import atomic_write
 from .params import REQUIRED, Param, ParameterError, suggest, validate_table
 from .particles import FLUID, SOLID, ParticleSet
 from .registry import load_plugins, lookup, names
-from .reporters import CheckpointReporter, ProgressReporter, SummaryReporter, VTKReporter
+from .reporters import (
+    CheckpointReporter,
+    FrontTracker,
+    ProgressReporter,
+    SummaryReporter,
+    VTKReporter,
+)
 from .simulation import Simulation
 from .sources import FEEDS
 
@@ -594,8 +600,6 @@ class Scene:
         reps.append(SummaryReporter(out, extra={"scene_name": self.name,
                                                 "scene_source": self.source}))
         if self.fracture is not None and "analysis" in self.config:
-            from .analysis.front import FrontTracker
-
             an, spec = self.config["analysis"], self.fracture["spec"]
             reps.append(FrontTracker(out, every_time=an["front_every"],
                                      n_sections=an["n_sections"], width_axis=0, flow_axis=2,

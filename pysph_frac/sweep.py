@@ -60,7 +60,7 @@ once); a done case whose other settings changed (the case's overrides, or the ba
 against the case's ``scene_resolved.toml``) stops the sweep before anything runs, with the
 differences, as its results would no longer be the sweep's. The base scene's
 ``[analysis]`` section makes the scene add a
-:class:`~pysph_frac.analysis.front.FrontTracker`, which writes ``front.csv`` in each case
+:class:`~pysph_frac.reporters.FrontTracker`, which writes ``front.csv`` in each case
 folder.
 
 At the end (or with ``report_only``) :func:`assemble_tables` writes, in the sweep folder,

@@ -3,7 +3,6 @@
 from .fingers import Fingertip, fingertips, fluid_clusters, tip_length_eq35, tip_length_model
 from .front import (
     FrontStatistics,
-    FrontTracker,
     PowerLawFit,
     critical_flux,
     front_depths,
@@ -26,3 +25,12 @@ __all__ = [
     "Fingertip", "fingertips", "fluid_clusters", "tip_length_eq35", "tip_length_model",
     "droplet_state", "pair_virial", "particle_pressure", "slab_surface_tension",
 ]
+
+
+def __getattr__(name: str):
+    # FrontTracker is a reporter (pysph_frac.reporters); kept importable from here
+    if name == "FrontTracker":
+        from ..reporters import FrontTracker
+
+        return FrontTracker
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
