@@ -341,21 +341,27 @@ def test_front_is_unstable_below_critical(low_flux_case, stable_case):
     assert st.std > 0.1 * st.mean
 
 
+def _column_scene(z_lo: float, z_hi: float, vz: float = 0.0, top: float = 4e-3,
+                  **sections) -> dict:
+    """A periodic (x, y) column of fluid from z_lo to z_hi [m] moving at vz [m/s]."""
+    return {
+        "run": {"name": "column", "t_end": 1.0},
+        "output": {"vtu_every": 0.0},
+        "domain": {"lo": [0.0, 0.0, -8e-3], "hi": [2.4e-3, 2.4e-3, top],
+                   "periodic": [True, True, False]},
+        "particles": {"dx": 2e-4},
+        "fluid": [{"shape": "box", "lo": [0.0, 0.0, z_lo], "hi": [2.4e-3, 2.4e-3, z_hi],
+                   "velocity": [0.0, 0.0, vz]}],
+        "eos": {"c": 5.0},
+        **sections,
+    }
+
+
 def _fall_through_outlet(slack_h: float, n_removed: int = 100):
     """A column falling through an outlet at z = -1 mm; checks the mass account per step."""
     from pysph_frac.sources import Outlet
 
-    d = {
-        "run": {"name": "fall", "t_end": 1.0},
-        "output": {"vtu_every": 0.0},
-        "domain": {"lo": [0.0, 0.0, -8e-3], "hi": [2.4e-3, 2.4e-3, 4e-3],
-                   "periodic": [True, True, False]},
-        "particles": {"dx": 2e-4},
-        "fluid": [{"shape": "box", "lo": [0.0, 0.0, 0.0], "hi": [2.4e-3, 2.4e-3, 2.4e-3],
-                   "velocity": [0.0, 0.0, -0.5]}],
-        "eos": {"c": 5.0},
-        "gravity": {"g": [0.0, 0.0, -9.81]},
-    }
+    d = _column_scene(0.0, 2.4e-3, -0.5, gravity={"g": [0.0, 0.0, -9.81]})
     sim = scene_from_dict(d).make_simulation(threads=1)
     sim.attach()
     out = Outlet(2, -1e-3, flow_sign=-1, slack=slack_h * sim.h)
@@ -384,16 +390,7 @@ def _column_through_plane(buffer_h: float):
     after one outlet pass and a density update."""
     from pysph_frac.sources import Outlet
 
-    d = {
-        "run": {"name": "column", "t_end": 1.0},
-        "output": {"vtu_every": 0.0},
-        "domain": {"lo": [0.0, 0.0, -8e-3], "hi": [2.4e-3, 2.4e-3, 8e-3],
-                   "periodic": [True, True, False]},
-        "particles": {"dx": 2e-4},
-        "fluid": [{"shape": "box", "lo": [0.0, 0.0, -3.2e-3], "hi": [2.4e-3, 2.4e-3, 6e-3]}],
-        "eos": {"c": 5.0},
-    }
-    sim = scene_from_dict(d).make_simulation(threads=1)
+    sim = scene_from_dict(_column_scene(-3.2e-3, 6e-3, top=8e-3)).make_simulation(threads=1)
     sim.attach()
     sim.update_density()
     ps = sim.particles
@@ -462,19 +459,10 @@ def test_monitors_wait_for_the_list_after_a_removal(tmp_path):
     from pysph_frac.liquid import CompressibilityMonitor
     from pysph_frac.sources import Outlet
 
-    d = {
-        "run": {"name": "fall", "t_end": 1.0},
-        "output": {"vtu_every": 0.0},
-        "domain": {"lo": [0.0, 0.0, -8e-3], "hi": [2.4e-3, 2.4e-3, 4e-3],
-                   "periodic": [True, True, False]},
-        "particles": {"dx": 2e-4},
-        "fluid": [{"shape": "box", "lo": [0.0, 0.0, -1.2e-3], "hi": [2.4e-3, 2.4e-3, 1.2e-3],
-                   "velocity": [0.0, 0.0, -0.5]}],
-        # solids below the fluid: in cell order they come first, so a stale fluid row
-        # index points past the end of the arrays after a removal
-        "solid": [{"shape": "box", "lo": [0.0, 0.0, -7.6e-3], "hi": [2.4e-3, 2.4e-3, -7e-3]}],
-        "eos": {"c": 5.0},
-    }
+    # solids below the fluid: in cell order they come first, so a stale fluid row
+    # index points past the end of the arrays after a removal
+    d = _column_scene(-1.2e-3, 1.2e-3, -0.5, solid=[
+        {"shape": "box", "lo": [0.0, 0.0, -7.6e-3], "hi": [2.4e-3, 2.4e-3, -7e-3]}])
     sim = scene_from_dict(d).make_simulation(threads=1)
     sim.health.wall_every = 1
     out = Outlet(2, -1e-3, flow_sign=-1, buffer=0.0)
