@@ -533,3 +533,35 @@ def test_fracture_gravity_and_hydraulics(phi):
     Q = sc.config["injection"]["Q"]
     line = sc.stability_lines()[1]
     assert ("unstable" not in line) == (Q > K_s * math.cos(p) * b * d)
+
+
+def _small_liquid_case(tmp_path, Q, t_end):
+    """examples/reduced_fracture_liquid.toml cut to 4.8 mm x 8 mm; v_sec by the sweep's
+    window method over 0.1-0.6 L."""
+    sc = load_scene(EXAMPLES / "reduced_fracture_liquid.toml").with_overrides({
+        "fracture.width": 4.8e-3, "fracture.length": 8e-3, "injection.Q": Q,
+        "run.t_end": t_end, "output.vtu_every": 0.0, "output.checkpoint_every": 0.0,
+        "analysis.front_every": 2.5e-4, "analysis.n_sections": 2,
+        "output.dir": str(tmp_path), "run.threads": 1})
+    sim, _ = sc.build(progress=False)
+    sim.run(t_end=t_end)
+    times, depths = load_front_csv(tmp_path / "front.csv")
+    L = sc.config["fracture"]["length"]
+    v = section_velocities(times, depths, method="window", start_depth=0.1 * L,
+                           end_depth=0.6 * L)
+    spec = sc.fracture["spec"]
+    hy = hydraulics(spec, 1000.0, sc.config["viscosity"]["mu"])
+    return front_statistics(v), Q / (spec.aperture * spec.width), hy["K_s"]
+
+
+def test_the_paper_s_central_result_in_miniature(tmp_path):
+    """Eq 22 in a fracture small enough for every run of the suite (liquid settings):
+    above Q_crit (q = 1.6 K_s) a flat front at v = q, below it (q = 0.08 K_s) fluid that
+    outruns the mean flux.  Measured: v = 1.04 q with sigma_v = 0.005 m/s, and v = 3.0 q."""
+    st, q, K_s = _small_liquid_case(tmp_path / "stable", 1.09e-5, 0.012)
+    assert q > K_s
+    assert st.mean == pytest.approx(q, rel=0.15)
+    assert st.std < 0.05 * q
+    lo, q_lo, _ = _small_liquid_case(tmp_path / "low", 5.5e-7, 0.04)
+    assert q_lo < K_s
+    assert lo.mean > 2.0 * q_lo
