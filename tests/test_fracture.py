@@ -565,3 +565,42 @@ def test_the_paper_s_central_result_in_miniature(tmp_path):
     lo, q_lo, _ = _small_liquid_case(tmp_path / "low", 5.5e-7, 0.04)
     assert q_lo < K_s
     assert lo.mean > 2.0 * q_lo
+
+
+def _saturated_slug_speed(phi: float, t_end: float = 6e-3) -> tuple[float, float]:
+    """Mean speed along the fracture [m/s] of fluid filling a smooth fracture of b = 8 dx,
+    periodic along the flow, under the fracture's own gravity vector, and K_s cos(phi)."""
+    from pysph_frac import Domain, ParticleSet, ProximityRatioWall, Simulation, Tait
+    from pysph_frac.geometry.lattice import box_lattice
+    from pysph_frac.geometry.walls import n_wall_layers, parallel_plates
+    from pysph_frac.kernels import WendlandC2
+
+    dx, nb, mu = 2e-4, 8, 0.2
+    L = 10 * dx
+    h = support_from_n(dx, 40.0)
+    layers = n_wall_layers(h, dx)
+    spec = FractureSpec(width=L, length=L, aperture=nb * dx, inclination=phi)
+    solid, lo, hi = parallel_plates([0, 0, 0], [L, 1.0, L], dx, nb * dx, 1, layers,
+                                    center=0.5 * nb * dx)
+    ps = ParticleSet.from_arrays(box_lattice([0, lo, 0], [L, hi, L], dx), 1000 * dx**3)
+    ps.add(solid, 1000 * dx**3, SOLID)
+    dom = Domain([0, lo - layers * dx - h, 0], [L, hi + layers * dx + h, L],
+                 [True, False, True])
+    sim = Simulation(ps, dom, WendlandC2(h=h), Tait(c=5.0), mu=mu, gravity=spec.gravity(),
+                     wall=ProximityRatioWall(), n_threads=1, dx=dx)
+    sim.run(t_end=t_end)
+    u = -float(np.mean(sim.particles.v[sim.fluid_idx, 2]))
+    return u, hydraulics(spec, 1000.0, mu)["K_s"] * math.cos(math.radians(phi))
+
+
+def test_saturated_slug_moves_at_K_s_cos_phi():
+    """A saturated fracture drains at the Darcy speed K_s cos(phi) (Eqs 22-23): the run
+    at phi = 60 deg moves at cos 60 = 0.5 of the vertical one to 0.3 % (measured 0.4995;
+    the discretisation's +5 % on K_s itself, the no-slip plane just beyond the
+    interface, cancels in the ratio), so a gravity component along the fracture that is
+    off by 1 % fails."""
+    u0, k0 = _saturated_slug_speed(0.0)
+    u60, k60 = _saturated_slug_speed(60.0)
+    assert u0 == pytest.approx(k0, rel=0.08)          # measured 1.047 K_s
+    assert u60 / u0 == pytest.approx(0.5, rel=3e-3)
+    assert k60 / k0 == pytest.approx(0.5, rel=1e-12)
