@@ -309,11 +309,11 @@ def test_paper_column_names():
 
 
 def test_cli_sweep_dry_run_and_errors(tmp_path, capsys, monkeypatch):
-    from pysph_frac import sweep as sweep_mod
     from pysph_frac.cli import main
+    from pysph_frac.sweep import runner as sweep_runner
 
     p = write_sweep(tmp_path)
-    monkeypatch.setattr(sweep_mod, "scene_validator", no_validate)
+    monkeypatch.setattr(sweep_runner, "scene_validator", no_validate)
     rc = main(["sweep", str(p), "--out", str(tmp_path / "o"), "--dry-run"])
     assert rc == 0
     out = capsys.readouterr().out
