@@ -197,8 +197,8 @@ class HealthMonitor(Component):
             if comp > self.max_compression:
                 self._flag(sim, "density", comp, f"max(rho/rho0 - 1) = {comp:.3g} > "
                            f"{self.max_compression:g}")
+        vmax = float(np.sqrt(np.max(np.einsum("ij,ij->i", ps.v[f], ps.v[f]))))
         if self.mach != "off":
-            vmax = float(np.sqrt(np.max(np.einsum("ij,ij->i", ps.v[f], ps.v[f]))))
             ma = vmax / c
             if ma > self.max_mach:
                 need = vmax / self.max_mach
@@ -207,7 +207,7 @@ class HealthMonitor(Component):
                            f"this flow needs c >= {need:.3g} m/s (eos.c = {c:g}), which costs "
                            f"about {need / c:.2g} x the steps where the acoustic limit sets dt")
         if self.dt != "off":
-            self._check_dt(sim)
+            self._check_dt(sim, vmax)
         if self.wall != "off" and (sim.step % self.wall_every == 0 or self._wall_due):
             # the check reads the neighbour list; after an insertion or a removal it is
             # stale until the next step, so the check waits for that step
@@ -215,7 +215,7 @@ class HealthMonitor(Component):
             if not self._wall_due:
                 self._check_wall(sim)
 
-    def _check_dt(self, sim: Any) -> None:
+    def _check_dt(self, sim: Any, vmax: float) -> None:
         dt = float(sim.dt)
         if not math.isfinite(dt):
             return   # the nonfinite class reports it
@@ -229,9 +229,7 @@ class HealthMonitor(Component):
             if fixed > lim:
                 self._flag(sim, "dt", fixed / lim, f"the fixed dt = {fixed:.3g} s is "
                            f"{fixed / lim:.3g} x the stability limit {lim:.3g} s")
-        if sim.dx and len(sim.fluid_idx):
-            ps, f = sim.particles, sim.fluid_idx
-            vmax = float(np.sqrt(np.max(np.einsum("ij,ij->i", ps.v[f], ps.v[f]))))
+        if sim.dx:
             if vmax * dt > self.max_step_dx * sim.dx:
                 self._flag(sim, "dt", vmax * dt / sim.dx,
                            f"the fastest particle moves {vmax * dt / sim.dx:.3g} dx per step "

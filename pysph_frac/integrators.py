@@ -89,23 +89,35 @@ class ModifiedVelocityVerlet(Integrator):
 
     def limits(self, sim: Simulation) -> dict[str, float]:
         """The three limits [s] at the current state."""
-        ps, idx, h, k = sim.particles, sim.moving_idx, sim.h, self.h_scale
+        ps, idx = sim.particles, sim.moving_idx
         if len(idx):
             vmax = float(np.sqrt(np.max(np.einsum("ij,ij->i", ps.v[idx], ps.v[idx]))))
             amax = float(np.sqrt(np.max(np.einsum("ij,ij->i", ps.a[idx], ps.a[idx]))))
         else:
             vmax = amax = 0.0
-        out = {"acoustic": self.cfl_acoustic * h / (k * (sim.eos.c + vmax))}
-        out["viscous"] = (self.cfl_viscous * sim.eos.rho0 * h * h / (k * k * sim.mu)
-                          if sim.mu > 0 else math.inf)
+        return self.limit_values(sim.h, sim.eos.c, sim.eos.rho0, sim.mu, vmax, amax)
+
+    def limit_values(self, h: float, c: float, rho0: float, mu: float, vmax: float,
+                     amax: float) -> dict[str, float]:
+        """The three limits [s] for support h [m], sound speed c [m/s], density rho0
+        [kg/m^3], viscosity mu [Pa s], largest speed [m/s] and acceleration [m/s^2]."""
+        k = self.h_scale
+        out = {"acoustic": self.cfl_acoustic * h / (k * (c + vmax))}
+        out["viscous"] = (self.cfl_viscous * rho0 * h * h / (k * k * mu)
+                          if mu > 0 else math.inf)
         out["acceleration"] = (self.cfl_force * math.sqrt(h / (k * amax))
                                if amax > 0 else math.inf)
         return out
 
+    def step_for(self, limits: dict[str, float]) -> float:
+        """The step [s] these limits allow: the fixed dt, or safety x the smallest
+        limit, capped at dt_max."""
+        if self.dt is not None:
+            return self.dt
+        dt = self.safety * min(limits.values())
+        return dt if self.dt_max is None else min(dt, self.dt_max)
+
     def next_dt(self, sim: Simulation) -> float:
         if self.dt is not None:
             return self.dt
-        dt = self.safety * min(self.limits(sim).values())
-        if self.dt_max is not None:
-            dt = min(dt, self.dt_max)
-        return dt
+        return self.step_for(self.limits(sim))

@@ -447,25 +447,17 @@ class Scene:
         t_end over the fixed dt or the adaptive acoustic and viscous limits at the
         initial speeds (the acceleration limit is unknown before a build, so this is a
         lower bound).  None for an integrator without these parameters."""
-        integ, c = self.config["integrator"], self.config
-        if integ.get("dt") is not None:
-            dt = integ["dt"]
-        elif all(k in integ for k in ("cfl_acoustic", "cfl_viscous", "h_scale", "safety")):
-            h, k = self.h, integ["h_scale"]
-            speeds = [math.sqrt(sum(u * u for u in b.values.get("velocity", (0.0,) * 3)))
-                      for b in self.blocks if b.kind == "fluid"]
-            if self.fracture is not None and "inlet" in self.fracture:
-                speeds.append(self.fracture["inlet"].q_cells)
-            v0 = max(speeds, default=0.0)
-            eos, mu = c["eos"], c["viscosity"]["mu"]
-            dt = integ["cfl_acoustic"] * h / (k * (eos["c"] + v0))
-            if mu > 0:
-                dt = min(dt, integ["cfl_viscous"] * eos["rho0"] * h * h / (k * k * mu))
-            dt *= integ["safety"]
-            if integ.get("dt_max") is not None:
-                dt = min(dt, integ["dt_max"])
-        else:
+        integ = self.component("integrator")
+        if not hasattr(integ, "limit_values"):
             return None
+        speeds = [math.sqrt(sum(u * u for u in b.values.get("velocity", (0.0,) * 3)))
+                  for b in self.blocks if b.kind == "fluid"]
+        if self.fracture is not None and "inlet" in self.fracture:
+            speeds.append(self.fracture["inlet"].q_cells)
+        eos = self.config["eos"]
+        lim = integ.limit_values(self.h, eos["c"], eos["rho0"], self.config["viscosity"]["mu"],
+                                 max(speeds, default=0.0), 0.0)
+        dt = integ.step_for(lim)
         n = math.inf if self.t_end is None else self.t_end / dt
         return float(n if self.steps is None else min(n, self.steps))
 

@@ -3,7 +3,6 @@ into a live folder, a full disk."""
 
 from __future__ import annotations
 
-import os
 import signal
 import subprocess
 import sys
@@ -12,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _child import child_env
 
 from pysph_frac.io.checkpoint import latest_checkpoint, load_checkpoint
 from pysph_frac.io.lock import LOCK_NAME
@@ -49,18 +49,8 @@ def _scene(tmp_path: Path, name: str, steps: int, vtu: float = 0.0) -> tuple[Pat
     return p, out
 
 
-def _env() -> dict[str, str]:
-    """The child imports the pysph_frac this test process imported (installed or built in
-    place), whatever the working directory."""
-    import pysph_frac
-
-    root = str(Path(pysph_frac.__file__).resolve().parents[1])
-    return dict(os.environ, PYTHONUNBUFFERED="1",
-                PYTHONPATH=os.pathsep.join([root, os.environ.get("PYTHONPATH", "")]))
-
-
 def _cli(*args: str, **kw) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "pysph_frac", *args], env=_env(),
+    return subprocess.Popen([sys.executable, "-m", "pysph_frac", *args], env=child_env(),
                             cwd=Path(args[1]).parent if len(args) > 1 else None,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
 
@@ -176,7 +166,7 @@ def test_a_full_disk_mid_run_exits_1_with_one_line_and_keeps_earlier_files(tmp_p
     script = tmp_path / "full.py"
     script.write_text(_FULL_DISK.format(limit=(vtu + ck) // 2))
     r = subprocess.run([sys.executable, str(script), str(scene)], capture_output=True,
-                       text=True, timeout=300, env=_env(), cwd=tmp_path)
+                       text=True, timeout=300, env=child_env(), cwd=tmp_path)
     assert r.returncode == 1, r.stderr
     errors = [ln for ln in r.stderr.splitlines() if "ERROR" in ln]
     assert len(errors) == 1 and "File too large" in errors[0] and "checkpoint_" in errors[0]

@@ -8,12 +8,12 @@ enter this process's registries (the generated docs list every registered compon
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+from _child import child_env
 
 PLUGIN_DIR = Path(__file__).resolve().parents[1] / "examples" / "plugin"
 pytestmark = pytest.mark.skipif(not PLUGIN_DIR.is_dir(), reason="examples/ not available")
@@ -49,13 +49,9 @@ k = 3.0
 
 
 def _cli(tmp_path: Path, *args: str, extra_path: list[Path] = ()) -> subprocess.CompletedProcess:
-    import pysph_frac
-
-    root = str(Path(pysph_frac.__file__).resolve().parents[1])
-    path = [root, *map(str, extra_path), os.environ.get("PYTHONPATH", "")]
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join(path))
     return subprocess.run([sys.executable, "-m", "pysph_frac", *args], cwd=tmp_path,
-                          env=env, capture_output=True, text=True, timeout=300)
+                          env=child_env(*extra_path), capture_output=True, text=True,
+                          timeout=300)
 
 
 def _scene(tmp_path: Path, steps: int = 5, plugins: bool = True) -> tuple[Path, Path]:

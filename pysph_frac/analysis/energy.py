@@ -51,9 +51,10 @@ def _pair_potential_table(force: Any, h: float, n: int = 4097) -> tuple[np.ndarr
 def _pairs(sim: Any, h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(i, j, r) of the pairs within h with at least one fluid particle (i < j)."""
     ps, dom = sim.particles, sim.domain
+    # periodic axes wrap at the domain length; an open axis gets a box wider than the
+    # particles' extent by 2h, so that no pair within h wraps around it
     x = np.array(ps.x, dtype=float) - dom.lo
-    span = np.ptp(x, axis=0) + 3.0 * h
-    box = np.where(dom.periodic, dom.length, span + np.abs(x).max(axis=0) + 3.0 * h)
+    box = np.where(dom.periodic, dom.length, np.ptp(x, axis=0) + 2.0 * h)
     x = np.where(dom.periodic, np.mod(x, dom.length), x - x.min(axis=0))
     tree = cKDTree(x, boxsize=box)
     pairs = tree.query_pairs(h, output_type="ndarray")
