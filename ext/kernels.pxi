@@ -90,8 +90,10 @@ cdef struct ForceC:
     double h
     double inv_h
     double s[2][2]     # pair strengths s_{psi_i psi_j} (N), indexed by phase
-    double q0          # zero crossing r/h of the smooth shape (F_SMOOTH only)
-    Table shape        # dimensionless shape (F_TABLE only)
+    double q0[2]       # zero crossing r/h of the smooth shape (F_SMOOTH only), per pair
+    Table shape[2]     # dimensionless shape (F_TABLE only), per pair
+    # pair index: 0 fluid-fluid, 1 solid-fluid (phase_i | phase_j; solid-solid pairs
+    # are never evaluated)
 
 
 cdef inline double spline_shape(double q) noexcept nogil:
@@ -100,8 +102,11 @@ cdef inline double spline_shape(double q) noexcept nogil:
     return 2.0 * t * t * t - 8.0 * u * u * u
 
 
-cdef inline double force_shape(const ForceC* f, double r) noexcept nogil:
-    """Dimensionless radial shape of the pairwise force; positive = repulsion."""
+cdef inline double force_shape(const ForceC* f, double r, int sf) noexcept nogil:
+    """Dimensionless radial shape of the pairwise force; positive = repulsion.
+
+    ``sf`` is the pair index (0 fluid-fluid, 1 solid-fluid): the smooth shape and the
+    tabulated one may differ between the two kinds of pair."""
     cdef double q = r * f.inv_h
     cdef double t
     if f.kind == F_TSK2019:
@@ -111,9 +116,9 @@ cdef inline double force_shape(const ForceC* f, double r) noexcept nogil:
     elif f.kind == F_SMOOTH:
         # q (1-q)^3 (q0 - q): repulsive below q0, attractive above, zero at r = 0
         t = pos(1.0 - q)
-        return q * t * t * t * (f.q0 - q)
+        return q * t * t * t * (f.q0[sf] - q)
     elif f.kind == F_TABLE:
-        return table_eval(&f.shape, r)
+        return table_eval(&f.shape[sf], r)
     return 0.0
 
 
@@ -177,16 +182,22 @@ cdef class CKernel:
 
 
 cdef class CForce:
-    """Compiled twin of an InteractionForce (radial shape times s_{phase_i phase_j})."""
+    """Compiled twin of an InteractionForce (radial shape times s_{phase_i phase_j}).
+
+    ``q0`` and ``shape_table`` are the fluid-fluid pairs' zero crossing (smooth shape)
+    and table; ``q0_sf`` and ``shape_table_sf`` the solid-fluid pairs', defaulting to
+    the fluid-fluid ones (None)."""
     cdef ForceC f
     cdef object _tables
 
-    def __init__(self, int kind, double h, s_matrix, shape_table=None, double q0=0.0):
+    def __init__(self, int kind, double h, s_matrix, shape_table=None, double q0=0.0,
+                 q0_sf=None, shape_table_sf=None):
         import numpy as _np
         if h <= 0:
             raise ValueError("h must be > 0")
         self.f.kind = kind
-        self.f.q0 = q0
+        self.f.q0[0] = q0
+        self.f.q0[1] = q0 if q0_sf is None else float(q0_sf)
         self.f.h = h
         self.f.inv_h = 1.0 / h
         s = _np.asarray(s_matrix, dtype=_np.float64)
@@ -199,18 +210,21 @@ cdef class CForce:
         self._tables = []
         cdef double[::1] ts
         if kind == F_TABLE:
-            ts = _np.ascontiguousarray(shape_table, dtype=_np.float64)
-            if ts.shape[0] < 2:
-                raise ValueError("force table needs >= 2 samples")
-            self._tables = [ts]
-            self.f.shape.y = &ts[0]
-            self.f.shape.n = ts.shape[0]
-            self.f.shape.inv_dr = (ts.shape[0] - 1) / h
+            tabs = [shape_table, shape_table if shape_table_sf is None else shape_table_sf]
+            for a in range(2):
+                ts = _np.ascontiguousarray(tabs[a], dtype=_np.float64)
+                if ts.shape[0] < 2:
+                    raise ValueError("force table needs >= 2 samples")
+                self._tables.append(ts)
+                self.f.shape[a].y = &ts[0]
+                self.f.shape[a].n = ts.shape[0]
+                self.f.shape[a].inv_dr = (ts.shape[0] - 1) / h
         elif kind not in (F_NONE, F_TSK2019, F_COSINE, F_SMOOTH):
             raise ValueError(f"unknown force kind {kind}")
 
-    def shape(self, r):
-        """Vectorised dimensionless shape through the compiled path (for tests)."""
+    def shape(self, r, int pair=0):
+        """Vectorised dimensionless shape through the compiled path (for tests);
+        ``pair`` 0 fluid-fluid, 1 solid-fluid."""
         import numpy as _np
         cdef double[::1] rr = _np.ascontiguousarray(r, dtype=_np.float64).ravel()
         out = _np.zeros(rr.shape[0])
@@ -218,5 +232,5 @@ cdef class CForce:
         cdef Py_ssize_t i
         for i in range(rr.shape[0]):
             if 0.0 <= rr[i] < self.f.h:
-                o[i] = force_shape(&self.f, rr[i])
+                o[i] = force_shape(&self.f, rr[i], 1 if pair else 0)
         return out.reshape(_np.shape(r))

@@ -194,7 +194,7 @@ cdef long long accel_row(int i, Py_ssize_t q, const AccelArgs* A) noexcept nogil
     cdef double two_mu = A.two_mu
     cdef bint do_visc = A.do_visc, do_pf = A.do_pf
     cdef double d[3]
-    cdef int pi = A.phase[i], j
+    cdef int pi = A.phase[i], pj, j
     cdef long long k
     cdef long long npairs = 0
     for k in range(A.offs[q], A.offs[q + 1]):
@@ -220,7 +220,8 @@ cdef long long accel_row(int i, Py_ssize_t q, const AccelArgs* A) noexcept nogil
         if do_pf:
             # pairwise force (Eq 11): s_ij shape(r) r_ij / r, per unit mass of i
             # (r = 0 gives d = 0 and a finite cf: no contribution)
-            cf = A.fp.s[pi][A.phase[j]] * force_shape(A.fp, r) / (r if r > rmin else rmin) \
+            pj = A.phase[j]
+            cf = A.fp.s[pi][pj] * force_shape(A.fp, r, pi | pj) / (r if r > rmin else rmin) \
                 * inv_mi
             ax += cf * d[0]
             ay += cf * d[1]

@@ -4,9 +4,10 @@ A force is a radial shape function times a strength s per pair of phases:
 
 .. math:: \mathbf F_{ij} = s_{\psi_i\psi_j}\, f(r_{ij})\, \hat{\mathbf r}_{ij}, \qquad r_{ij} < h
 
-with f dimensionless (positive = repulsion) and s in newtons.  Built-in shapes
-have analytic compiled twins; a user subclass overriding :meth:`shape` is
-tabulated automatically.
+with f dimensionless (positive = repulsion) and s in newtons.  Solid-fluid pairs
+may have their own shape (:meth:`InteractionForce.solid_shape`, by default the
+fluid-fluid one).  Built-in shapes have analytic compiled twins; a user subclass
+overriding :meth:`shape` or :meth:`solid_shape` is tabulated automatically.
 """
 
 from __future__ import annotations
@@ -45,7 +46,16 @@ class InteractionForce(Component):
 
     @abstractmethod
     def shape(self, r: np.ndarray, h: float) -> np.ndarray:
-        """Dimensionless f(r) (positive: repulsion), vectorised, 0 for r >= h."""
+        """Dimensionless f(r) of fluid-fluid pairs (positive: repulsion), vectorised,
+        0 for r >= h."""
+
+    def solid_shape(self, r: np.ndarray, h: float) -> np.ndarray:
+        """Dimensionless f(r) of solid-fluid pairs; by default :meth:`shape`."""
+        return self.shape(r, h)
+
+    def pair_shape(self, r: np.ndarray, h: float, pair: int) -> np.ndarray:
+        """f(r) of pair index ``pair`` (0 fluid-fluid, 1 solid-fluid)."""
+        return self.solid_shape(r, h) if pair else self.shape(r, h)
 
     def strength_matrix(self) -> np.ndarray:
         """s indexed [phase_i, phase_j] (0 fluid, 1 solid) [N]."""
@@ -58,28 +68,44 @@ class InteractionForce(Component):
         cls = type(self)
         for base in cls.__mro__:
             if base.__dict__.get("_compiled_kind") is not None:
-                return cls.shape is not base.shape
+                return cls.shape is not base.shape or cls.solid_shape is not base.solid_shape
         return True
 
     def compiled(self, h: float, n_table: int = 8193) -> _core.CForce:
         if not self.uses_table():
             return _core.CForce(self._compiled_kind, h, self.strength_matrix())
         r = np.linspace(0.0, h, n_table)
-        tab = np.asarray(self.shape(r, h), dtype=float)
+        tabs = [np.asarray(self.pair_shape(r, h, k), dtype=float) for k in (0, 1)]
+        ck = _core.CForce(3, h, self.strength_matrix(), tabs[0], 0.0, None, tabs[1])
         rc = np.linspace(0.0, h, 20011, endpoint=False)
-        ck = _core.CForce(3, h, self.strength_matrix(), tab)
-        ex = self.shape(rc, h)
-        err = float(np.max(np.abs(ck.shape(rc) - ex)) / max(np.max(np.abs(ex)), 1e-300))
-        log.info("force %s tabulated on %d points: max rel. error %.2e",
-                 type(self).__name__, n_table, err)
+        for k in (0, 1):
+            ex = self.pair_shape(rc, h, k)
+            err = float(np.max(np.abs(ck.shape(rc, k) - ex)) / max(np.max(np.abs(ex)), 1e-300))
+            log.info("force %s (%s pairs) tabulated on %d points: max rel. error %.2e",
+                     type(self).__name__, ("fluid-fluid", "solid-fluid")[k], n_table, err)
         return ck
 
     # -- mean-field relations (docs/model.md section 5) --------------------------
-    def lambda_coefficient(self, h: float) -> float:
-        r"""λ in σ = λ s_ff n0²: :math:`\lambda = -\frac{\pi}{8}\int_0^h r^4 f(r)\,dr` [m^5]."""
-        val, _ = integrate.quad(lambda r: r**4 * float(self.shape(np.array([r]), h)[0]),
-                                0.0, h, limit=200, points=[h / 3, h / 2])
+    def lambda_coefficient(self, h: float, pair: int = 0) -> float:
+        r"""λ in σ = λ s_ff n0²: :math:`\lambda = -\frac{\pi}{8}\int_0^h r^4 f(r)\,dr` [m^5]
+        (``pair`` 1: the same integral of the solid-fluid shape)."""
+        val, _ = integrate.quad(
+            lambda r: r**4 * float(self.pair_shape(np.array([r]), h, pair)[0]),
+            0.0, h, limit=200, points=[h / 3, h / 2])
         return -math.pi / 8.0 * val
+
+    def mean_field_contact_angle(self, h: float) -> float:
+        r"""θ [deg] of the mean field (Young's law with the pair integrals):
+        :math:`\cos\theta = 2\,s_{sf}\lambda_{sf}/(s_{ff}\lambda_{ff}) - 1` (solid and
+        fluid at the same number density)."""
+        c = 2.0 * self.s_sf * self.lambda_coefficient(h, 1) \
+            / (self.s_ff * self.lambda_coefficient(h, 0)) - 1.0
+        return math.degrees(math.acos(min(1.0, max(-1.0, c))))
+
+    def s_sf_for_contact_angle(self, h: float, theta_deg: float) -> float:
+        """Mean-field s_sf [N] for a static contact angle θ [deg] at this s_ff."""
+        return s_sf_for_contact_angle(self.s_ff, theta_deg) \
+            * self.lambda_coefficient(h, 0) / self.lambda_coefficient(h, 1)
 
     def mean_field_surface_tension(self, h: float, n0: float) -> float:
         """σ [N/m] for a sharp interface of uniform number density n0 [m^-3]."""
@@ -171,27 +197,48 @@ class SmoothPairwiseForce(InteractionForce):
     of a liquid comes from the EOS tension of its surface layer instead, which is
     what makes cut supports snap (docs/liquid.md).
 
+    Solid-fluid pairs have their own zero crossing ``q0_sf`` (None: q0).  A solid
+    half-space acts on a fluid particle through the integral of the pair force over
+    it, and at q0_sf = q0 = 0.45 that potential has no barrier at the wall: its
+    minimum lies inside the solid, and only the bounce-back keeps fluid out.  A
+    larger q0_sf puts a repulsive shell in front of the wall (docs/liquid.md).
+
     Mean field: λ = (π/8) h⁵ [B(7,4) - q0 B(6,4)] (σ = λ s_ff n0²); at q0 = 0.45,
-    λ = 1.169e-4 h⁵ (at 5/9, 3.463e-5 h⁵); cos θ = 2 s_sf/s_ff - 1 as for every shape.
+    λ = 1.169e-4 h⁵ (at 5/9, 3.463e-5 h⁵); cos θ = 2 s_sf λ_sf/(s_ff λ) - 1, with λ_sf
+    the same integral at q0_sf (cos θ = 2 s_sf/s_ff - 1 when q0_sf = q0).
     """
 
     params = InteractionForce.params + (
         Param("q0", "1", "zero crossing r/h (5/9: no bulk virial; below: cohesive)",
               default=0.45,
               low=0.0, high=1.0),
+        Param("q0_sf", "1", "zero crossing r/h of solid-fluid pairs (None: q0)",
+              default=None, allow_none=True, low=0.0, high=1.0),
     )
     _compiled_kind = 4
+
+    @property
+    def q0_solid(self) -> float:
+        """The zero crossing of solid-fluid pairs (q0_sf, or q0 when it is None)."""
+        return float(self.q0 if self.q0_sf is None else self.q0_sf)
 
     def compiled(self, h: float, n_table: int = 8193) -> _core.CForce:
         if not self.uses_table():
             return _core.CForce(self._compiled_kind, h, self.strength_matrix(), None,
-                                float(self.q0))
+                                float(self.q0), self.q0_solid)
         return super().compiled(h, n_table)
 
-    def shape(self, r: np.ndarray, h: float) -> np.ndarray:
+    @staticmethod
+    def _smooth(r: np.ndarray, h: float, q0: float) -> np.ndarray:
         q = np.asarray(r, dtype=float) / h
         t = np.clip(1.0 - q, 0.0, None)
-        return np.where(q < 1.0, q * t**3 * (self.q0 - q), 0.0)
+        return np.where(q < 1.0, q * t**3 * (q0 - q), 0.0)
+
+    def shape(self, r: np.ndarray, h: float) -> np.ndarray:
+        return self._smooth(r, h, float(self.q0))
+
+    def solid_shape(self, r: np.ndarray, h: float) -> np.ndarray:
+        return self._smooth(r, h, self.q0_solid)
 
 
 def s_sf_for_contact_angle(s_ff: float, theta_deg: float) -> float:

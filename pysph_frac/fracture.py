@@ -32,7 +32,9 @@ class FractureSpec:
     φ [deg] from the vertical, roughness "smooth" or "self_affine" with Hurst
     exponent ζ, initial maximum displacement D [m] and seed; generator
     "spectral" or "diamond_square"; wall layers (0: the minimum for full kernel
-    support); buffer [m] above the top for the inlet (0: 2 h).
+    support); buffer [m] above the top for the inlet (0: 2 h); tail [m], the walls'
+    length below the outlet plane z = -L (None: 0 here; a scene with an outlet makes it
+    the outlet's buffer plus slack, so the outflow leaves between walls).
     """
 
     width: float
@@ -46,6 +48,7 @@ class FractureSpec:
     generator: str = "spectral"
     layers: int = 0
     buffer: float = 0.0
+    tail: float | None = None
     g: float = 9.81
 
     def gravity(self) -> np.ndarray:
@@ -89,10 +92,13 @@ def height_field(spec: FractureSpec, dx: float, z_span: tuple[float, float]) -> 
     return f
 
 
-def build_fracture(spec: FractureSpec, dx: float, h: float):
+def build_fracture(spec: FractureSpec, dx: float, h: float, tail: float | None = None):
     """Solid wall particles, the wall surface, the domain and the z range.
 
-    Returns (solid (N,3), wall_id (N,), field, domain, z_top_of_walls).
+    ``tail`` [m] (default ``spec.tail``, None: 0): the walls go on below z = -L by this
+    length (rounded up to whole dx), flat with the surface's profile at -L, so that fluid
+    past an outlet plane there still flows between walls.  The surface above -L does not
+    depend on it.  Returns (solid (N,3), wall_id (N,), field, domain, z_top_of_walls).
     """
     nx = _snap(spec.width, dx, "width")
     _snap(spec.length, dx, "length")
@@ -102,12 +108,19 @@ def build_fracture(spec: FractureSpec, dx: float, h: float):
     nb = int(math.ceil(buffer / dx))
     buffer = nb * dx
     z_lo, z_hi = -spec.length, buffer
+    tail = spec.tail if tail is None else tail
+    if tail is None:
+        tail = 0.0
+    if not (math.isfinite(tail) and tail >= 0):
+        raise ParameterError(f"fracture.tail: must be a finite length >= 0 m, got {tail}")
+    z_end = z_lo - math.ceil(tail / dx - 1e-9) * dx
+    # the field spans [-L, top]: below -L it is evaluated at its edge (a flat tail)
     field = height_field(spec, dx, (z_lo, z_hi))
     solid, wall_id = rough_fracture_walls(field, spec.aperture, dx, layers,
-                                          ((0.0, nx * dx), (z_lo, z_hi)), normal_axis=1)
+                                          ((0.0, nx * dx), (z_end, z_hi)), normal_axis=1)
     y_lo = float(solid[:, 1].min()) - h
     y_hi = float(solid[:, 1].max()) + h
-    dom = Domain([0.0, y_lo, z_lo - 2.0 * h], [nx * dx, y_hi, z_hi + 2.0 * h],
+    dom = Domain([0.0, y_lo, z_end - 2.0 * h], [nx * dx, y_hi, z_hi + 2.0 * h],
                  [True, False, False])
     return solid, wall_id, field, dom, z_hi
 

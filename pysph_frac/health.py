@@ -140,6 +140,12 @@ class HealthMonitor(Component):
             net -= float(getattr(src, "removed_mass", 0.0))
         return net
 
+    @staticmethod
+    def _source_throughput(sim: Any) -> float:
+        """Mass added plus mass removed by the sources [kg]: the scale of their round-off."""
+        return sum(float(getattr(src, "added_mass", 0.0))
+                   + float(getattr(src, "removed_mass", 0.0)) for src in sim.sources)
+
     def start(self, sim: Any, t_end: float | None, stop_step: int | None) -> None:
         self._t_end, self._stop_step = t_end, stop_step
         if self.mass0 is None:
@@ -184,7 +190,10 @@ class HealthMonitor(Component):
         if self.mass != "off" and self.mass0 is not None:
             m = sim.total_mass()
             expected = self.mass0 + self._source_mass(sim)
-            err = abs(m - expected) / max(abs(expected), 1e-300)
+            # relative to all the mass that has been in play: once an outlet has drained
+            # the fluid, `expected` is a round-off remainder (1e-21 kg), not a scale
+            scale = max(abs(expected), abs(self.mass0) + self._source_throughput(sim))
+            err = abs(m - expected) / max(scale, 1e-300)
             if not err <= self.mass_rtol:
                 self._flag(sim, "mass", err, f"fluid mass {m:.9g} kg, expected {expected:.9g}"
                            f" kg (relative error {err:.3g} > {self.mass_rtol:g})")

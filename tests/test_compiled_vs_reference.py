@@ -103,9 +103,10 @@ def _ref_acc(sim, rho, p, vest=None):
     force = sim.force
     s = force.strength_matrix() if force is not None else None
     shape = (lambda r, h: force.shape(r, h)) if force is not None else None
+    shape_sf = (lambda r, h: force.solid_shape(r, h)) if force is not None else None
     return ref.accelerations(ps.x, ps.vest if vest is None else vest, rho, p, ps.m, ps.phase,
                              sim.mu, sim.h, ref.wendland_c2_dwdr, s, shape, sim.gravity,
-                             *_box(sim))
+                             *_box(sim), force_shape_sf=shape_sf)
 
 
 def _p_for_mode(sim, rho, p_eos):
@@ -153,6 +154,34 @@ def test_accelerations_sf_term_is_used(slab, const):
     assert np.max(np.abs(da - a_sf[f])) < 1e-10 * np.max(np.abs(base.particles.a[f]))
     far = ps.x[f, 2] > 5 * const.DX + 1.2 * base.h
     assert np.all(da[far] == 0.0) and np.any(da[~far] != 0.0)
+
+
+class _OwnSolidShape(pf.SmoothPairwiseForce):
+    """A user subclass with its own solid-fluid shape: the compiled twin tabulates it."""
+
+    def solid_shape(self, r, h):
+        return 1.5 * super().solid_shape(r, h)
+
+
+@pytest.mark.parametrize("force_cls", [pf.SmoothPairwiseForce, _OwnSolidShape])
+def test_solid_fluid_shape_of_its_own(slab, const, force_cls):
+    """A solid-fluid zero crossing q0_sf != q0 (and a user's own solid shape) enters only
+    the solid-fluid pairs, in the compiled loop as in the reference."""
+    force = force_cls(s_ff=const.S_FF, s_sf=const.S_SF, q0=0.45, q0_sf=0.6)
+    assert force.uses_table() == (force_cls is _OwnSolidShape)
+    sim = _scene(slab, const, "eos", force=force)
+    rho, p = _p_for_mode(sim, *_ref_fields(sim))
+    a_ref = _ref_acc(sim, rho, p)
+    f = sim.fluid_idx
+    amax = np.max(np.abs(a_ref[f]))
+    tol = 1e-10 if force_cls is pf.SmoothPairwiseForce else 1e-6
+    assert np.max(np.abs(sim.particles.a[f] - a_ref[f])) < tol * amax
+    # against the same force with q0_sf = q0: only rows within h of a solid change
+    same = _scene(slab, const, "eos", force=force_cls(s_ff=const.S_FF, s_sf=const.S_SF,
+                                                      q0=0.45))
+    da = np.abs(sim.particles.a[f] - same.particles.a[f]).max(axis=1)
+    far = sim.particles.x[f, 2] > 5 * const.DX + 1.2 * sim.h
+    assert np.all(da[far] == 0.0) and np.any(da[~far] > 0.0)
 
 
 def test_phase_densities_equal_reference(scene):

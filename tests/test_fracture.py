@@ -454,6 +454,52 @@ def test_fluid_leaving_through_the_outlet_does_not_snap():
     assert vmax < 0.3 * 5.0
 
 
+def _plug_through_outlet(tail: float | None, t_end: float = 0.045):
+    """A plug of liquid (the liquid settings) bridging the walls 2-4.4 mm above the outlet
+    of a 6 mm fracture, falling under gravity; nothing is injected (Q is tiny)."""
+    d = {
+        "run": {"name": "plug", "t_end": t_end},
+        "output": {"vtu_every": 0.0},
+        "particles": {"dx": 4e-4},
+        "fracture": {"width": 4.8e-3, "length": 6e-3, "aperture": 2e-3},
+        "injection": {"Q": 1e-9, "feed": "parcels", "prefill": False, "parcel": 3},
+        "fluid": [{"shape": "box", "lo": [0.0, 0.0, -4.4e-3], "hi": [4.8e-3, 2e-3, -2e-3]}],
+        "kernel": {"n_neighbours": 90},
+        "eos": {"c": 5.0},
+        "viscosity": {"mu": 4.6e-3},
+        "force": {"model": "smooth", "s_ff": 1.38e-4, "s_sf": 8.69e-5},
+        "wall": {"model": "proximity_ratio"},
+    }
+    if tail is not None:
+        d["fracture"]["tail"] = tail
+    sc = scene_from_dict(d)
+    sim = sc.make_simulation(threads=1)
+    out = next(s for s in sim.sources if type(s).__name__ == "Outlet")
+    m0 = float(sim.particles.m[sim.particles.phase == FLUID].sum())
+    sim.run(t_end=t_end)
+    return sc, sim, out, m0
+
+
+def test_outflow_leaves_between_walls_and_does_not_hang():
+    """By default the walls go on through the outlet buffer and its slack (fracture.tail),
+    so the outflow leaves as it would from a longer fracture: the plug is removed whole
+    by 40 ms (measured), and the health monitor's mass check stays quiet once the fluid is
+    gone.  Walls that end at the outlet plane make it a capillary barrier: the plug
+    hangs from their lower edge, and is even drawn back up (measured: its lowest
+    particle 0.24 mm past the plane at 30 ms, 0.9 mm above it at 60 ms); in the reduced
+    fracture the outflow piled up there, 5 % compressed."""
+    sc, sim, out, m0 = _plug_through_outlet(None)
+    h = sim.h
+    assert sc.config["fracture"]["tail"] == pytest.approx(out.buffer + out.slack)
+    assert out.buffer == pytest.approx(h) and out.slack == pytest.approx(h)
+    solid_z = sim.particles.x[sim.particles.phase == SOLID, 2]
+    assert solid_z.min() < -6e-3 - 2 * h + sim.dx
+    assert out.removed_mass == pytest.approx(m0, rel=1e-12) and sim.particles.n_fluid == 0
+    _, sim0, out0, _ = _plug_through_outlet(0.0)
+    assert sim0.particles.x[sim0.particles.phase == SOLID, 2].min() > -6e-3
+    assert out0.removed == 0 and sim0.particles.n_fluid == 360
+
+
 def test_monitors_wait_for_the_list_after_a_removal(tmp_path):
     """After an outlet removes particles the neighbour list is stale until the next step:
     the compressibility monitor and the health monitor's wall check, due at every step
@@ -539,9 +585,11 @@ def test_fracture_gravity_and_hydraulics(phi):
 
 
 def _small_liquid_case(tmp_path, Q, t_end):
-    """examples/reduced_fracture_liquid.toml cut to 4.8 mm x 8 mm; v_sec by the sweep's
-    window method over 0.1-0.6 L."""
+    """examples/reduced_fracture_liquid.toml cut to 4.8 mm x 8 mm, at c = 5 m/s (half the
+    steps of the scene's 10 m/s; the stable front is the same at 5 and 7 m/s, 1.07 and
+    1.06 m/s, docs/liquid.md); v_sec by the sweep's window method over 0.1-0.6 L."""
     sc = load_scene(EXAMPLES / "reduced_fracture_liquid.toml").with_overrides({
+        "eos.c": 5.0,
         "fracture.width": 4.8e-3, "fracture.length": 8e-3, "injection.Q": Q,
         "run.t_end": t_end, "output.vtu_every": 0.0, "output.checkpoint_every": 0.0,
         "analysis.front_every": 2.5e-4, "analysis.n_sections": 2,

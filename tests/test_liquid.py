@@ -47,7 +47,10 @@ def test_liquid_example_scene_uses_the_preset():
     c = load_scene(path).config
     assert c["force"]["model"] == LIQ_COARSE["force"]
     assert c["force"]["s_ff"] == LIQ_COARSE["s_ff"] and c["force"]["s_sf"] == LIQ_COARSE["s_sf"]
-    assert c["particles"]["dx"] == LIQ_COARSE["dx"] and c["eos"]["c"] == LIQ_COARSE["c"]
+    assert c["particles"]["dx"] == LIQ_COARSE["dx"] and c["eos"]["tension"] == "none"
+    # calibrated at c = 5 m/s; the fracture takes c = 10 m/s for its weak compressibility,
+    # which with the tension-free EOS needs no recalibration (sigma: 7 % from 2.5 to 5 m/s)
+    assert LIQ_COARSE["c"] == 5.0 and c["eos"]["c"] == 10.0
     assert c["kernel"]["h"] == pytest.approx(support_from_n(LIQ_COARSE["dx"], 90.0))
 
 
@@ -81,6 +84,38 @@ def test_smooth_force_shape_and_mean_field():
     assert ratio == pytest.approx((q0 * beta(5, 4) - beta(6, 4)) / (0.5 * beta(5, 4) - beta(6, 4)),
                                   rel=1e-6)
 
+
+
+def test_solid_fluid_zero_crossing_and_its_mean_field_angle():
+    """q0_sf changes the solid-fluid shape only; the mean-field angle follows Young's law
+    with the pair integrals, and reduces to cos(theta) = 2 s_sf/s_ff - 1 at q0_sf = q0."""
+    h = support_from_n(4e-4, 90.0)
+    r = np.linspace(0.0, h, 501)
+    same = pf.SmoothPairwiseForce(s_ff=1.0, s_sf=0.63)
+    assert same.q0_sf is None and same.q0_solid == same.q0
+    assert same.mean_field_contact_angle(h) == pytest.approx(
+        math.degrees(math.acos(2 * 0.63 - 1)), rel=1e-9)
+    barrier = pf.SmoothPairwiseForce(s_ff=1.0, s_sf=0.63, q0_sf=5 / 9)
+    np.testing.assert_array_equal(barrier.shape(r, h), same.shape(r, h))
+    q = r / h
+    np.testing.assert_allclose(barrier.solid_shape(r, h),
+                               q * (1 - q) ** 3 * (5 / 9 - q), rtol=0, atol=1e-15)
+    ck = barrier.compiled(h)
+    np.testing.assert_allclose(ck.shape(r, 0), same.shape(r, h), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(ck.shape(r, 1), barrier.solid_shape(r, h), rtol=0, atol=1e-15)
+    lam_sf = math.pi / 8 * h**5 * (beta(7, 4) - 5 / 9 * beta(6, 4))
+    assert barrier.lambda_coefficient(h, 1) == pytest.approx(-lam_sf, rel=1e-9)
+    # the same mean-field angle needs s_sf larger by lambda / lambda_sf
+    s_sf = barrier.s_sf_for_contact_angle(h, 65.0)
+    assert s_sf == pytest.approx(0.5 * (1 + math.cos(math.radians(65.0)))
+                                 * beta_ratio(), rel=1e-9)
+    assert pf.SmoothPairwiseForce(s_ff=1.0, s_sf=s_sf, q0_sf=5 / 9) \
+        .mean_field_contact_angle(h) == pytest.approx(65.0, rel=1e-9)
+
+
+def beta_ratio() -> float:
+    """lambda(q0 = 0.45) / lambda(q0 = 5/9) of the smooth shape."""
+    return (beta(7, 4) - 0.45 * beta(6, 4)) / (beta(7, 4) - 5 / 9 * beta(6, 4))
 
 def test_lattice_shear_strength_equals_a_direct_sum():
     """The layer sum against a brute-force pair sum between two slabs of a laterally

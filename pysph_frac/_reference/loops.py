@@ -639,7 +639,8 @@ def viscous_acceleration(x, vest, rho, m, phase, mu, h, dwdr, lo=None, hi=None, 
     return a
 
 
-def pairwise_forces(x, phase, s_matrix, h, force_shape=None, lo=None, hi=None, periodic=None):
+def pairwise_forces(x, phase, s_matrix, h, force_shape=None, lo=None, hi=None, periodic=None,
+                    force_shape_sf=None):
     r"""Pairwise interaction force on ``i`` from ``j`` for every ordered pair (Eq 11).
 
     .. math:: \mathbf F_{ij} = s_{\psi_i \psi_j} f_{PF}(r_{ij}, h)
@@ -662,6 +663,8 @@ def pairwise_forces(x, phase, s_matrix, h, force_shape=None, lo=None, hi=None, p
         :func:`pairwise_force_shape_tartakovsky2019`.
     lo, hi, periodic
         Box, as in :func:`pairs`.
+    force_shape_sf : callable, optional
+        Shape of the solid-fluid pairs; default ``force_shape``.
 
     Returns
     -------
@@ -675,12 +678,17 @@ def pairwise_forces(x, phase, s_matrix, h, force_shape=None, lo=None, hi=None, p
     phase = np.asarray(phase).astype(np.intp)
     s = np.asarray(s_matrix, dtype=np.float64).reshape(2, 2)
     i, j, rij, r = pairs(x, h, lo, hi, periodic)
-    magnitude = s[phase[i], phase[j]] * force_shape(r, h)
+    shape = np.asarray(force_shape(r, h), dtype=np.float64)
+    if force_shape_sf is not None:
+        sf = (phase[i] | phase[j]) == 1
+        shape = np.where(sf, force_shape_sf(r, h), shape)
+    magnitude = s[phase[i], phase[j]] * shape
     return i, j, _over_r(magnitude, r)[:, None] * rij
 
 
 def pairwise_acceleration(
-    x, m, phase, s_matrix, h, force_shape=None, lo=None, hi=None, periodic=None
+    x, m, phase, s_matrix, h, force_shape=None, lo=None, hi=None, periodic=None,
+    force_shape_sf=None,
 ):
     r"""Pairwise-force part of Eq 5, :math:`(1/m_i) \sum_j \mathbf F_{ij}`, for fluid particles.
 
@@ -696,7 +704,7 @@ def pairwise_acceleration(
         Interaction strengths (N), indexed ``[phase_i, phase_j]``.
     h : float
         Support (m).
-    force_shape : callable, optional
+    force_shape, force_shape_sf : callable, optional
         As in :func:`pairwise_forces`.
     lo, hi, periodic
         Box, as in :func:`pairs`.
@@ -708,7 +716,8 @@ def pairwise_acceleration(
     """
     m = np.asarray(m, dtype=np.float64)
     phase = np.asarray(phase)
-    i, _, f = pairwise_forces(x, phase, s_matrix, h, force_shape, lo, hi, periodic)
+    i, _, f = pairwise_forces(x, phase, s_matrix, h, force_shape, lo, hi, periodic,
+                              force_shape_sf)
     a = _sum_vector(i, f, m.size) / m[:, None]
     a[phase != FLUID] = 0.0
     return a
@@ -730,6 +739,7 @@ def accelerations(
     lo=None,
     hi=None,
     periodic=None,
+    force_shape_sf=None,
 ):
     r"""Total PF-SPH acceleration of Eq 5 for fluid particles (solid rows are zero).
 
@@ -757,7 +767,7 @@ def accelerations(
         Kernel derivative ``dwdr(r, h)``.
     s_matrix : (2, 2) array_like, optional
         Pairwise strengths (N), ``[phase_i, phase_j]``; no pairwise force when None.
-    force_shape : callable, optional
+    force_shape, force_shape_sf : callable, optional
         As in :func:`pairwise_forces`.
     g : (3,) array_like, optional
         Body acceleration (m/s^2).
@@ -773,7 +783,8 @@ def accelerations(
     a = pressure_acceleration(x, rho, p, m, phase, h, dwdr, lo, hi, periodic)
     a += viscous_acceleration(x, vest, rho, m, phase, mu, h, dwdr, lo, hi, periodic)
     if s_matrix is not None:
-        a += pairwise_acceleration(x, m, phase, s_matrix, h, force_shape, lo, hi, periodic)
+        a += pairwise_acceleration(x, m, phase, s_matrix, h, force_shape, lo, hi, periodic,
+                                   force_shape_sf)
     fluid = phase == FLUID
     a[fluid] += np.asarray(g, dtype=np.float64).reshape(3)
     return a

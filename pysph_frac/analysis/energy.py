@@ -40,9 +40,10 @@ def internal_energy(eos: Any, rho: np.ndarray) -> np.ndarray:
     return half * np.sum(_GL_W * p / nodes**2, axis=-1)
 
 
-def _pair_potential_table(force: Any, h: float, n: int = 4097) -> tuple[np.ndarray, np.ndarray]:
+def _pair_potential_table(force: Any, h: float, pair: int = 0, n: int = 4097
+                          ) -> tuple[np.ndarray, np.ndarray]:
     r = np.linspace(0.0, h, n)
-    f = np.asarray(force.shape(r, h), dtype=float)
+    f = np.asarray(force.pair_shape(r, h, pair), dtype=float)
     # U(r) = ∫_r^h f: cumulative trapezoid from h downwards
     seg = 0.5 * (f[1:] + f[:-1]) * np.diff(r)
     u = np.concatenate([np.cumsum(seg[::-1])[::-1], [0.0]])
@@ -80,12 +81,14 @@ def energy_budget(sim: Any) -> dict[str, float]:
     pair = 0.0
     if sim.force is not None:
         h = sim.h
-        r_tab, u_tab = _pair_potential_table(sim.force, h)
         i, j, r = _pairs(sim, h)
         s = sim.force.strength_matrix()
         pi = np.where(ps.phase[i] == SOLID, 1, 0)
         pj = np.where(ps.phase[j] == SOLID, 1, 0)
-        pair = float(np.sum(s[pi, pj] * np.interp(r, r_tab, u_tab)))
+        sf = (pi | pj) == 1
+        for k, sel in ((0, ~sf), (1, sf)):
+            r_tab, u_tab = _pair_potential_table(sim.force, h, k)
+            pair += float(np.sum(s[pi[sel], pj[sel]] * np.interp(r[sel], r_tab, u_tab)))
     return {"kinetic": kin, "internal": internal, "gravity": grav, "pair": pair,
             "total": kin + internal + grav + pair}
 

@@ -465,8 +465,17 @@ def _fracture(cfg: dict[str, Any], dx: float, h: float, errors: list[str]
     if spec.roughness == "self_affine" and spec.rough_D == 0.0:
         errors.append("fracture.rough_D: must be > 0 m for roughness = 'self_affine'")
         return None
+    inj = cfg.get("injection")
+    outlet_slack = outlet_buffer = 0.0
+    if inj is not None:
+        outlet_slack = h if inj["outlet_slack"] is None else inj["outlet_slack"]
+        outlet_buffer = h if inj["outlet_buffer"] is None else inj["outlet_buffer"]
+    # walls through the outlet buffer and its slack: fluid waiting for removal still
+    # flows between walls (a lower wall edge above it holds a pendant drop that piles up)
+    tail = spec.tail if spec.tail is not None else outlet_buffer + outlet_slack
+    cfg["fracture"]["tail"] = tail     # resolved: a stored scene states what was built
     try:
-        solid, wall_id, field, dom, z_top = build_fracture(spec, dx, h)
+        solid, wall_id, field, dom, z_top = build_fracture(spec, dx, h, tail)
     except (ValueError, ParameterError) as exc:
         errors.append(str(exc) if str(exc).startswith("fracture") else f"fracture: {exc}")
         return None
@@ -477,19 +486,14 @@ def _fracture(cfg: dict[str, Any], dx: float, h: float, errors: list[str]
     if "injection" in cfg:
         rho0 = cfg["eos"].get("rho0", 1000.0)
         mass = cfg["particles"].get("mass") or rho0 * dx**3
-        inj = cfg["injection"]
         try:
             inlet, outlet = make_inlet_outlet(spec, field, inj["Q"], dx, mass, z_top, rho0,
                                               inj["jitter"], inj["seed"], inj["piston"],
-                                              inj["mode"],
-                                              h if inj["outlet_slack"] is None
-                                              else inj["outlet_slack"],
+                                              inj["mode"], outlet_slack,
                                               inj["feed"], inj["prefill"], inj["parcel"],
                                               (h if inj["feed"] == "layers" else 0.0)
                                               if inj["hold"] is None else inj["hold"],
-                                              inj["relax_parcels"],
-                                              h if inj["outlet_buffer"] is None
-                                              else inj["outlet_buffer"])
+                                              inj["relax_parcels"], outlet_buffer)
         except ValueError as exc:
             errors.append(str(exc) if str(exc).startswith("injection") else f"injection: {exc}")
             return None

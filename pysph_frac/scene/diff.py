@@ -45,7 +45,7 @@ RESUME_FREE = ("run.", "output.dir", "health.")
 #: keys added to the schema with a default that is not what the code did before they
 #: existed: (section, key, the earlier behaviour).  A stored scene without such a key was
 #: made with the earlier behaviour, not with the new default.
-EARLIER_BEHAVIOUR = (("eos", "tension", "full"),)
+EARLIER_BEHAVIOUR = (("eos", "tension", "full"), ("fracture", "tail", 0.0))
 
 
 def _with_earlier_behaviour(doc: dict[str, Any]) -> dict[str, Any]:
@@ -64,7 +64,8 @@ def scene_differences(old_toml: str, new_toml: str) -> list[str]:
     are ignored.  The stored scene is resolved again first, so that a key added since
     it was written, at its default, is not a difference, except where the default is
     not what the code did before (:data:`EARLIER_BEHAVIOUR`: a scene stored without
-    ``eos.tension`` was run with the full EOS tension).
+    ``eos.tension`` was run with the full EOS tension, one without ``fracture.tail``
+    with walls that end at the outlet plane).
     """
     try:
         stored = _with_earlier_behaviour(tomllib.loads(old_toml))

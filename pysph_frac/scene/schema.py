@@ -163,6 +163,10 @@ _FRACTURE = (
           default=0, kind="int", low=0),
     Param("buffer", "m", "wall length above the top holding the inlet (0: 2 h)", default=0.0,
           low=0.0),
+    Param("tail", "m", "wall length below the outlet plane z = -length, flat (the outflow "
+          "leaves between walls instead of hanging from the walls' lower edge as a pendant "
+          "drop); None: the outlet's buffer plus slack with [injection], else 0",
+          default=None, low=0.0, allow_none=True),
 )
 _INJECTION = (
     Param("Q", "m^3/s", "volumetric injection flux", low=0.0, low_open=True),
