@@ -715,7 +715,9 @@ WATER_GLASS: dict[str, Any] = {
 
 #: The same at dx = 4e-4 m (the default and reduced fracture scenes).  With the
 #: tension-free EOS sigma hardly depends on c (0.0333 and 0.0309 N/m at c = 2.5 and
-#: 5 m/s for s_ff = 6.5e-5 N); c = 5 m/s keeps the fracture flows weakly compressible.
+#: 5 m/s for s_ff = 6.5e-5 N), so a scene may take a stiffer EOS with the same strengths:
+#: c = 5 m/s keeps the default scene weakly compressible, the reduced fracture's rivulets
+#: take 10 m/s (docs/liquid.md).
 #: theta: 2000-cell sessile drops without annealing (mu = 0.05 Pa s, 0.3 s) stop at
 #: 68.4 deg from a 100 deg start and at 62.1 deg from a 35 deg start; theta is their
 #: mean and theta_err half their difference.
