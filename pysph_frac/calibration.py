@@ -704,12 +704,13 @@ def interpolate_ratio(points: Sequence[tuple[float, float]], theta: float) -> fl
 #: pairwise force (``force = "smooth"``, q0 = 0.45) with N = 90 neighbours (h = 4.48 dx),
 #: the tension-free Tait EOS (``tension = "none"``) at c = 5 m/s, rho0 = 1000 kg/m^3, at
 #: dx = 2e-4 m: s_ff [N], s_sf [N], the measured sigma [N/m] and theta [deg] with their
-#: uncertainties (docs/liquid.md).  theta was calibrated at dx = 4e-4 m (below); the
-#: same s_sf/s_ff = 0.63 is used here, not yet verified on drops at this dx.
+#: uncertainties (docs/liquid.md).  s_sf/s_ff = 0.63 as calibrated at dx = 4e-4 m
+#: (below); verified here on fresh 2000-cell drops without annealing (mu = 0.05 Pa s,
+#: 0.15 s): 68.8 deg from a 100 deg start, 63.1 deg from a 35 deg start.
 WATER_GLASS: dict[str, Any] = {
     "force": "smooth", "dx": 2e-4, "n_neighbours": 90.0, "c": 5.0, "tension": "none",
     "s_ff": 7.05e-5, "s_sf": 4.44e-5,
-    "sigma": 0.0727, "sigma_err": 0.0001, "theta": math.nan, "theta_err": math.nan,
+    "sigma": 0.0727, "sigma_err": 0.0001, "theta": 65.9, "theta_err": 2.8,
     "ratios": (0.55, 0.6, 0.65),
 }
 

@@ -204,16 +204,19 @@ def test_shear_wave_with_the_paper_settings_grows():
 
 
 @pytest.mark.slow
-def test_contact_angle_from_both_sides_without_annealing():
-    """A sessile drop reaches 65 deg within 5 deg from a spreading (100 deg) and from a
-    dewetting (35 deg) start, without annealing (liquid settings, dx = 0.4 mm; measured
-    68.4 and 62.1 deg after 0.3 s, docs/liquid.md)."""
-    res = cal.resolution_of(LIQ_COARSE, threads=2)
-    m = cal.measure_contact_angle(LIQ_COARSE["s_ff"], LIQ_COARSE["s_sf"], res,
-                                  theta_init=(100.0, 35.0), t_settle=0.3, t_avg=0.05,
-                                  mu=0.05, anneal_dv=0.0)
+@pytest.mark.parametrize("preset,t_settle", [(LIQ_COARSE, 0.3), (LIQ, 0.15)],
+                         ids=["0.4mm", "0.2mm"])
+def test_contact_angle_from_both_sides_without_annealing(preset, t_settle):
+    """A 2000-cell sessile drop reaches the preset's theta within 5 deg from a spreading
+    (100 deg) and from a dewetting (35 deg) start, without annealing (liquid settings;
+    the times scale with dx).  Measured: 68.4 and 62.1 deg at dx = 0.4 mm, 68.8 and
+    63.1 deg at 0.2 mm (docs/liquid.md)."""
+    res = cal.resolution_of(preset, threads=2)
+    m = cal.measure_contact_angle(preset["s_ff"], preset["s_sf"], res,
+                                  theta_init=(100.0, 35.0), t_settle=t_settle,
+                                  t_avg=t_settle / 6, mu=0.05, anneal_dv=0.0)
     for run in m["runs"]:
-        assert run["theta"] == pytest.approx(65.0, abs=5.0), m["runs"]
+        assert run["theta"] == pytest.approx(preset["theta"], abs=5.0), m["runs"]
 
 
 @pytest.mark.slow
@@ -288,3 +291,48 @@ def test_default_scene_is_weakly_compressible_after_the_start_up():
     assert max(c["p99_interior"] for c in late) <= 0.03, rows
     assert max(c["mach"] for c in late) <= 0.3, rows
     assert min(c["interior_fraction"] for c in late) > 0.3
+
+
+def _compressibility_of(scene, tmp_path, threads=1):
+    """Run a scene with its weak-compressibility monitor (every 2.5 ms) and return the
+    monitor's aggregate (maxima over the samples after the start-up, 15 ms)."""
+    import json
+
+    sc = scene.with_overrides({"output.dir": str(tmp_path), "output.vtu_every": 0.0,
+                               "output.checkpoint_every": 0.0, "run.threads": threads,
+                               "analysis.compressibility_every": 2.5e-3})
+    sim, _ = sc.build(progress=False)
+    sim.run(**sc.run_kwargs(sim))
+    return json.loads((tmp_path / "compressibility.json").read_text())
+
+
+@pytest.mark.slow
+def test_default_scene_is_weakly_compressible(tmp_path):
+    """The paper's criterion in the built-in default scene (c = 5 m/s), after the
+    start-up: p99 |rho/rho0 - 1| of the interior and p99 compression of all free fluid at
+    most 3 %, v_max/c at most 0.3 (measured: 2.1 %, 2.7 %, 0.15)."""
+    from pysph_frac.scene import load_default_scene
+
+    agg = _compressibility_of(load_default_scene(), tmp_path, threads=2)
+    assert agg["samples_after_startup"] >= 5
+    assert agg["max_p99_interior_after_startup"] <= 0.03
+    assert agg["max_p99_compression_after_startup"] <= 0.03
+    assert agg["max_mach_after_startup"] <= 0.3
+
+
+@pytest.mark.slow
+def test_reduced_fracture_liquid_is_weakly_compressible(tmp_path):
+    """examples/reduced_fracture_liquid.toml as it is (Q = 1e-5 m^3/s, c = 10 m/s, to
+    0.065 s; 10-15 min on one core): the rivulets' p99 compression after the start-up at
+    most 3 % and v_max/c at most 0.3 (measured: 2.3 %, 0.11; at 7 m/s 3.3 %)."""
+    from pathlib import Path
+
+    from pysph_frac.scene import load_scene
+
+    path = Path(__file__).resolve().parents[1] / "examples" / "reduced_fracture_liquid.toml"
+    if not path.exists():
+        pytest.skip("examples/ not available")
+    agg = _compressibility_of(load_scene(path), tmp_path)
+    assert agg["samples_after_startup"] >= 15
+    assert agg["max_p99_compression_after_startup"] <= 0.03
+    assert agg["max_mach_after_startup"] <= 0.3
