@@ -486,3 +486,19 @@ def test_parallel_jobs_run_real_cases_like_the_serial_sweep(tmp_path, caplog):
     assert (tmp_path / "para" / "table1.csv").exists()
     with pytest.raises(ValueError, match="jobs"):
         run_sweep(sw, tmp_path / "x", 1, jobs=0)
+
+
+def test_a_parallel_case_is_done_when_it_ends(tmp_path):
+    """--jobs 2: a short case started beside a long one gets its done.json when it ends,
+    not after the long one (a sweep stopped meanwhile would have run it again)."""
+    pytest.importorskip("h5py")
+    (tmp_path / "tiny.toml").write_text(TINY_FRACTURE.replace("t_end = 0.0015", "t_end = 4e-3"))
+    (tmp_path / "sw.toml").write_text(
+        'base = "tiny.toml"\n[vary]\n"injection.Q" = [2e-6, 3e-6]\n'
+        '"fracture.roughness" = ["smooth"]\n[Q."3e-06"]\n"run.t_end" = 2e-4\n')
+    sw = load_sweep(tmp_path / "sw.toml")
+    out = tmp_path / "para"
+    run_sweep(sw, out, 1, jobs=2)
+    long_done = out / "Q=2e-06_roughness=smooth" / DONE
+    short_done = out / "Q=3e-06_roughness=smooth" / DONE
+    assert short_done.stat().st_mtime < long_done.stat().st_mtime

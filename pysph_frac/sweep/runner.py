@@ -346,16 +346,19 @@ def run_sweep(sw: Sweep, out: str | os.PathLike[str], threads: int | None = None
             finish(i, c, d, outcome(lambda c=c, d=d: _timed_run(runner, c, d, threads)))
     else:
         import multiprocessing as mp
-        from concurrent.futures import ProcessPoolExecutor
+        from concurrent.futures import ProcessPoolExecutor, as_completed
 
         if threads is None:
             threads = max(1, (os.cpu_count() or 1) // jobs)
         level = logging.getLogger("pysph_frac").getEffectiveLevel()
         # spawn, not fork: a forked OpenMP runtime can hang in the child
         with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as ex:
-            futs = [(i, c, d, ex.submit(_timed_run, runner, c, d, threads, level))
-                    for i, c in todo for d in [start(i, c, f"queued ({jobs} at a time)")]]
-            for i, c, d, f in futs:
+            futs = {ex.submit(_timed_run, runner, c, d, threads, level): (i, c, d)
+                    for i, c in todo for d in [start(i, c, f"queued ({jobs} at a time)")]}
+            # each case is marked done as soon as it ends, not after the cases queued
+            # before it: a sweep stopped meanwhile keeps it
+            for f in as_completed(futs):
+                i, c, d = futs[f]
                 finish(i, c, d, outcome(f.result))
     assemble_tables(sw, out)
     return status
