@@ -269,30 +269,6 @@ def test_compressibility_sees_compression_not_cut_supports(mass_factor):
     assert c["mach"] == 0.0
 
 
-@pytest.mark.slow
-def test_default_scene_is_weakly_compressible_after_the_start_up():
-    """The built-in scene (liquid settings, c = 5 m/s): from 15 ms on, the interior
-    |rho/rho0 - 1| has its 99th percentile within 3 % and v_max/c stays within 0.3
-    (measured: <= 2.8 % and <= 0.24 at 2.5 ms samples; c = 2.5 m/s gives up to 5.5 %
-    and 0.38)."""
-    from pysph_frac.liquid import compressibility
-    from pysph_frac.scene import load_default_scene
-
-    sc = load_default_scene().with_overrides({"output.vtu_every": 0.0})
-    sim = sc.make_simulation(threads=2)
-    rows = []
-    t = 0.0
-    while t < sc.t_end - 1e-12:
-        t += 2.5e-3
-        sim.run(t_end=t)
-        rows.append((t, compressibility(sim)))
-    late = [c for t, c in rows if t >= 0.015 - 1e-12]
-    assert len(late) >= 6
-    assert max(c["p99_interior"] for c in late) <= 0.03, rows
-    assert max(c["mach"] for c in late) <= 0.3, rows
-    assert min(c["interior_fraction"] for c in late) > 0.3
-
-
 def _compressibility_of(scene, tmp_path, threads=1):
     """Run a scene with its weak-compressibility monitor (every 2.5 ms) and return the
     monitor's aggregate (maxima over the samples after the start-up, 15 ms)."""
@@ -310,11 +286,13 @@ def _compressibility_of(scene, tmp_path, threads=1):
 def test_default_scene_is_weakly_compressible(tmp_path):
     """The paper's criterion in the built-in default scene (c = 5 m/s), after the
     start-up: p99 |rho/rho0 - 1| of the interior and p99 compression of all free fluid at
-    most 3 %, v_max/c at most 0.3 (measured: 2.1 %, 2.7 %, 0.15)."""
+    most 3 %, v_max/c at most 0.3 (measured: 1.8 %, 2.7 %, 0.15; c = 2.5 m/s gives up to
+    5.5 % and Mach 0.38)."""
     from pysph_frac.scene import load_default_scene
 
     agg = _compressibility_of(load_default_scene(), tmp_path, threads=2)
-    assert agg["samples_after_startup"] >= 5
+    assert agg["samples_after_startup"] >= 6
+    assert agg["max_interior_fraction_after_startup"] > 0.3
     assert agg["max_p99_interior_after_startup"] <= 0.03
     assert agg["max_p99_compression_after_startup"] <= 0.03
     assert agg["max_mach_after_startup"] <= 0.3
