@@ -92,13 +92,13 @@ def height_field(spec: FractureSpec, dx: float, z_span: tuple[float, float]) -> 
     return f
 
 
-def build_fracture(spec: FractureSpec, dx: float, h: float, tail: float | None = None):
+def build_fracture(spec: FractureSpec, dx: float, h: float):
     """Solid wall particles, the wall surface, the domain and the z range.
 
-    ``tail`` [m] (default ``spec.tail``, None: 0): the walls go on below z = -L by this
-    length (rounded up to whole dx), flat with the surface's profile at -L, so that fluid
-    past an outlet plane there still flows between walls.  The surface above -L does not
-    depend on it.  Returns (solid (N,3), wall_id (N,), field, domain, z_top_of_walls).
+    The walls go on below z = -L by ``spec.tail`` (None: 0; rounded up to whole dx),
+    flat with the surface's profile at -L, so that fluid past an outlet plane there
+    still flows between walls.  The surface above -L does not depend on it.  Returns
+    (solid (N,3), wall_id (N,), field, domain, z_top_of_walls).
     """
     nx = _snap(spec.width, dx, "width")
     _snap(spec.length, dx, "length")
@@ -108,9 +108,7 @@ def build_fracture(spec: FractureSpec, dx: float, h: float, tail: float | None =
     nb = int(math.ceil(buffer / dx))
     buffer = nb * dx
     z_lo, z_hi = -spec.length, buffer
-    tail = spec.tail if tail is None else tail
-    if tail is None:
-        tail = 0.0
+    tail = 0.0 if spec.tail is None else spec.tail
     if not (math.isfinite(tail) and tail >= 0):
         raise ParameterError(f"fracture.tail: must be a finite length >= 0 m, got {tail}")
     z_end = z_lo - math.ceil(tail / dx - 1e-9) * dx

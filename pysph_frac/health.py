@@ -132,19 +132,17 @@ class HealthMonitor(Component):
 
     # -- bookkeeping -------------------------------------------------------------------
     @staticmethod
-    def _source_mass(sim: Any) -> float:
-        """Mass added minus mass removed by the sources [kg]."""
-        net = 0.0
-        for src in sim.sources:
-            net += float(getattr(src, "added_mass", 0.0))
-            net -= float(getattr(src, "removed_mass", 0.0))
-        return net
+    def _source_masses(sim: Any) -> tuple[float, float]:
+        """Mass added and mass removed by the sources [kg]."""
+        added = sum(float(getattr(src, "added_mass", 0.0)) for src in sim.sources)
+        removed = sum(float(getattr(src, "removed_mass", 0.0)) for src in sim.sources)
+        return added, removed
 
-    @staticmethod
-    def _source_throughput(sim: Any) -> float:
-        """Mass added plus mass removed by the sources [kg]: the scale of their round-off."""
-        return sum(float(getattr(src, "added_mass", 0.0))
-                   + float(getattr(src, "removed_mass", 0.0)) for src in sim.sources)
+    @classmethod
+    def _source_mass(cls, sim: Any) -> float:
+        """Mass added minus mass removed by the sources [kg]."""
+        added, removed = cls._source_masses(sim)
+        return added - removed
 
     def start(self, sim: Any, t_end: float | None, stop_step: int | None) -> None:
         self._t_end, self._stop_step = t_end, stop_step
@@ -189,10 +187,11 @@ class HealthMonitor(Component):
                            f"{n_bad} particle(s) with non-finite x, v or rho, dt = {sim.dt!r}")
         if self.mass != "off" and self.mass0 is not None:
             m = sim.total_mass()
-            expected = self.mass0 + self._source_mass(sim)
+            added, removed = self._source_masses(sim)
+            expected = self.mass0 + added - removed
             # relative to all the mass that has been in play: once an outlet has drained
             # the fluid, `expected` is a round-off remainder (1e-21 kg), not a scale
-            scale = max(abs(expected), abs(self.mass0) + self._source_throughput(sim))
+            scale = max(abs(expected), abs(self.mass0) + added + removed)
             err = abs(m - expected) / max(scale, 1e-300)
             if not err <= self.mass_rtol:
                 self._flag(sim, "mass", err, f"fluid mass {m:.9g} kg, expected {expected:.9g}"

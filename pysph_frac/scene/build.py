@@ -15,6 +15,7 @@ their state by position.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import logging
 import math
 import sys
@@ -472,10 +473,11 @@ def _fracture(cfg: dict[str, Any], dx: float, h: float, errors: list[str]
         outlet_buffer = h if inj["outlet_buffer"] is None else inj["outlet_buffer"]
     # walls through the outlet buffer and its slack: fluid waiting for removal still
     # flows between walls (a lower wall edge above it holds a pendant drop that piles up)
-    tail = spec.tail if spec.tail is not None else outlet_buffer + outlet_slack
-    cfg["fracture"]["tail"] = tail     # resolved: a stored scene states what was built
+    if spec.tail is None:
+        spec = dataclasses.replace(spec, tail=outlet_buffer + outlet_slack)
+    cfg["fracture"]["tail"] = spec.tail     # resolved: a stored scene states what was built
     try:
-        solid, wall_id, field, dom, z_top = build_fracture(spec, dx, h, tail)
+        solid, wall_id, field, dom, z_top = build_fracture(spec, dx, h)
     except (ValueError, ParameterError) as exc:
         errors.append(str(exc) if str(exc).startswith("fracture") else f"fracture: {exc}")
         return None
