@@ -441,3 +441,87 @@ def select_rows(long long[::1] offs, int[::1] nbrs, int[::1] query, long long[::
             if offs[q + 1] > offs[q]:
                 memcpy(&sn[so[s]], &nbrs[offs[q]], (offs[q + 1] - offs[q]) * sizeof(int))
     return so_arr, sn_arr, sq_arr
+
+
+
+def half_rows(long long[::1] offs, int[::1] nbrs, int[::1] query, signed char[::1] phase,
+              int[::1] slab, int nslab, int n_threads=1):
+    """Half list (each fluid-fluid pair once) of a full fluid list, grouped in slabs.
+
+    Row q (particle i = query[q]) keeps, in list order, its solid neighbours and the
+    fluid neighbours j > i.  ``slab`` gives each particle its slab (a band of cell
+    planes along z at least one cutoff wide, numbered up the cell order; the rows
+    must be in slab order, as they are after the cell-order sort).  Then j > i lies
+    in the slab of i or the next one, except across a periodic z boundary: those
+    entries (rows of slab 0, fluid j in a slab > 1) are listed apart.
+    Returns (hoffs int64, hnb int32, slab_rows int64 (nslab+1): the rows of slab s are
+    slab_rows[s]:slab_rows[s+1]; wrap_k int64, wrap_q int64: entry and row of each
+    wrap-around entry).
+    """
+    cdef Py_ssize_t nq = query.shape[0], q, k, j, w, s
+    cdef int i
+    hoffs_arr = np.zeros(nq + 1, dtype=np.int64)
+    srow_arr = np.zeros(nslab + 1, dtype=np.int64)
+    cdef long long[::1] hoffs = hoffs_arr
+    cdef long long[::1] srow = srow_arr
+    cdef bint ordered = True
+    with nogil:
+        for q in range(1, nq):
+            if slab[query[q]] < slab[query[q - 1]]:
+                ordered = False
+                break
+    if not ordered:
+        raise ValueError("half_rows: the rows are not in slab order")
+    s = 0
+    for q in range(nq):
+        while s < slab[query[q]]:
+            s += 1
+            srow[s] = q
+    while s < nslab:
+        s += 1
+        srow[s] = nq
+    with nogil:
+        for q in prange(nq, num_threads=n_threads, schedule="static"):
+            i = query[q]
+            w = 0
+            for k in range(offs[q], offs[q + 1]):
+                j = nbrs[k]
+                if phase[j] != 0 or j > i:
+                    w = w + 1
+            hoffs[q + 1] = w
+        for q in range(nq):
+            hoffs[q + 1] += hoffs[q]
+    hnb_arr = np.empty(hoffs[nq], dtype=np.int32)
+    cdef int[::1] hnb = hnb_arr
+    with nogil:
+        for q in prange(nq, num_threads=n_threads, schedule="static"):
+            i = query[q]
+            w = hoffs[q]
+            for k in range(offs[q], offs[q + 1]):
+                j = nbrs[k]
+                if phase[j] != 0 or j > i:
+                    hnb[w] = <int> j
+                    w = w + 1
+    # the entries across a periodic z boundary: rows of slab 0, fluid j beyond slab 1
+    cdef Py_ssize_t nw = 0
+    if nslab > 2:
+        with nogil:
+            for k in range(hoffs[srow[0]], hoffs[srow[1]]):
+                j = hnb[k]
+                if phase[j] == 0 and slab[j] > 1:
+                    nw += 1
+    wk_arr = np.empty(nw, dtype=np.int64)
+    wq_arr = np.empty(nw, dtype=np.int64)
+    cdef long long[::1] wk = wk_arr
+    cdef long long[::1] wq = wq_arr
+    if nw > 0:
+        w = 0
+        with nogil:
+            for q in range(srow[0], srow[1]):
+                for k in range(hoffs[q], hoffs[q + 1]):
+                    j = hnb[k]
+                    if phase[j] == 0 and slab[j] > 1:
+                        wk[w] = k
+                        wq[w] = q
+                        w += 1
+    return hoffs_arr, hnb_arr, srow_arr, wk_arr, wq_arr

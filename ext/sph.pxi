@@ -177,6 +177,9 @@ cdef struct AccelArgs:
     bint do_pf
     double g[3]
     double* acc
+    const double* pr     # P / rho^2 per particle (half-list loops)
+    const double* irho   # 1 / rho per particle (half-list loops)
+    const double* im     # 1 / m per particle (half-list loops)
 
 
 cdef long long accel_row(int i, Py_ssize_t q, const AccelArgs* A) noexcept nogil:
@@ -321,3 +324,355 @@ cdef void shepard_row(int i, const double* x, double* vest, const double* v, lon
         vest[3 * i] = v[3 * i]
         vest[3 * i + 1] = v[3 * i + 1]
         vest[3 * i + 2] = v[3 * i + 2]
+
+
+
+# -- half lists: each fluid-fluid pair once (Newton's third law) -------------------
+# The half rows (solid neighbours, and fluid neighbours j > i) are processed slab by
+# slab (neighbours.half_rows): a slab's rows add each pair term to i and to j, and j
+# lies in the same slab or the next.  The even slabs run in parallel, then the odd
+# ones, so no two threads ever write the same particle; the pairs across a periodic
+# z boundary (slab 0 to the last slab) are added to j by the last slab's task.  Each
+# particle receives its terms in an order fixed by the slabs, which depend on the
+# geometry only: the results are bitwise independent of the thread count.
+
+
+cdef struct HalfArgs:
+    const int* query
+    const long long* hoffs
+    const int* nb
+    const int* slab
+    const long long* srow
+    int nslab
+    const long long* wrap_k
+    const long long* wrap_q
+    Py_ssize_t nwrap
+
+
+cdef HalfArgs half_args(int[::1] query, long long[::1] hoffs, int[::1] hnb, int[::1] slab,
+                        long long[::1] slab_rows, long long[::1] wrap_k,
+                        long long[::1] wrap_q):
+    cdef HalfArgs H
+    H.query = &query[0]
+    H.hoffs = &hoffs[0]
+    H.nb = &hnb[0] if hnb.shape[0] > 0 else NULL
+    H.slab = &slab[0]
+    H.srow = &slab_rows[0]
+    H.nslab = slab_rows.shape[0] - 1
+    H.nwrap = wrap_k.shape[0]
+    H.wrap_k = &wrap_k[0] if H.nwrap > 0 else NULL
+    H.wrap_q = &wrap_q[0] if H.nwrap > 0 else NULL
+    if slab_rows[H.nslab] != query.shape[0] or hoffs.shape[0] != query.shape[0] + 1:
+        raise ValueError("half list and slab rows do not match the query")
+    if H.nslab > 1 and H.nslab % 2:
+        raise ValueError("the number of slabs must be 1 or even")
+    return H
+
+
+cdef struct PhaseOut:
+    # per particle: fluid and solid number densities (Eq 12, self included) and the
+    # solid colour gradient sum_solid (m_j/rho_j) grad_i W (Eq 17); NULL: not wanted
+    double* n_f
+    double* n_s
+    double* grad_cs
+    const double* rho_solid   # the densities the colour gradient divides by
+
+
+cdef inline void density_slab_t(int s, const HalfArgs* H, const double* x, const double* m,
+                                const signed char* phase, const KernelC* kp,
+                                const BoxC* box, double w0, double* rho,
+                                const PhaseOut* P, const bint do_phase) noexcept nogil:
+    """One slab's rows of the density pass; with do_phase (a constant in each caller)
+    also the phase number densities and the solid colour gradient of the wall."""
+    cdef double sum_i, r2, r, w, mi, cf, h2 = kp.h * kp.h
+    cdef double nf_i = 0.0, ns_i = 0.0, gx = 0.0, gy = 0.0, gz = 0.0
+    cdef double d[3]
+    cdef long long q, k
+    cdef int i, j
+    for q in range(H.srow[s], H.srow[s + 1]):
+        i = H.query[q]
+        mi = m[i]
+        sum_i = 0.0
+        if do_phase:
+            nf_i = w0
+            ns_i = 0.0
+            gx = 0.0
+            gy = 0.0
+            gz = 0.0
+        for k in range(H.hoffs[q], H.hoffs[q + 1]):
+            j = H.nb[k]
+            r2 = pair_r2(x, i, j, box, d)
+            if r2 < h2:
+                r = sqrt(r2)
+                w = kernel_w(kp, r)
+                sum_i += m[j] * w
+                if phase[j] == 0:
+                    if H.slab[j] <= s + 1:
+                        rho[j] += mi * w
+                        if do_phase:
+                            P.n_f[j] += w
+                    if do_phase:
+                        nf_i += w
+                elif do_phase:
+                    ns_i += w
+                    cf = kernel_fr(kp, r) * m[j] / P.rho_solid[j]
+                    gx += cf * d[0]
+                    gy += cf * d[1]
+                    gz += cf * d[2]
+        rho[i] += sum_i + mi * w0
+        if do_phase:
+            P.n_f[i] += nf_i
+            P.n_s[i] = ns_i
+            P.grad_cs[3 * i] = gx
+            P.grad_cs[3 * i + 1] = gy
+            P.grad_cs[3 * i + 2] = gz
+    if s == H.nslab - 1:
+        for q in range(H.nwrap):
+            i = H.query[H.wrap_q[q]]
+            j = H.nb[H.wrap_k[q]]
+            r2 = pair_r2(x, i, j, box, d)
+            if r2 < h2:
+                w = kernel_w(kp, sqrt(r2))
+                rho[j] += m[i] * w
+                if do_phase:
+                    P.n_f[j] += w
+
+
+cdef void density_slab(int s, const HalfArgs* H, const double* x, const double* m,
+                       const signed char* phase, const KernelC* kp, const BoxC* box,
+                       double w0, double* rho, const PhaseOut* P) noexcept nogil:
+    if P.n_f != NULL:
+        density_slab_t(s, H, x, m, phase, kp, box, w0, rho, P, True)
+    else:
+        density_slab_t(s, H, x, m, phase, kp, box, w0, rho, P, False)
+
+
+def summation_density_half(double[:, ::1] x, double[::1] m, signed char[::1] phase,
+                           int[::1] query, long long[::1] hoffs, int[::1] hnb,
+                           int[::1] slab, long long[::1] slab_rows, long long[::1] wrap_k,
+                           long long[::1] wrap_q, CKernel kernel, CBox box,
+                           double[::1] rho, int n_threads=1, double[::1] n_f=None,
+                           double[::1] n_s=None, double[:, ::1] grad_cs=None):
+    """Eq 6 for the fluid rows over a half list: rho_i = m_i W(0) + sum_j m_j W(r_ij).
+
+    The sum of `summation_density` over the full rows, in another fixed order (equal
+    to round-off), with half the kernel evaluations.  Given n_f, n_s and grad_cs (per
+    particle), the same pass also gives each fluid particle what `phase_densities`
+    gives with grad_phase = 1 (n_f, n_s self included; the solid colour gradient,
+    which divides by the solids' rho: their densities must be up to date).
+    """
+    cdef Py_ssize_t nq = query.shape[0], q
+    if nq == 0:
+        return
+    cdef HalfArgs H = half_args(query, hoffs, hnb, slab, slab_rows, wrap_k, wrap_q)
+    cdef PhaseOut P
+    P.n_f = NULL
+    P.n_s = NULL
+    P.grad_cs = NULL
+    P.rho_solid = &rho[0]
+    if n_f is not None:
+        if n_s is None or grad_cs is None:
+            raise ValueError("give n_f, n_s and grad_cs together")
+        if n_f.shape[0] < rho.shape[0] or n_s.shape[0] < rho.shape[0] \
+                or grad_cs.shape[0] < rho.shape[0]:
+            raise ValueError("n_f, n_s and grad_cs need one entry per particle")
+        P.n_f = &n_f[0]
+        P.n_s = &n_s[0]
+        P.grad_cs = &grad_cs[0, 0]
+    cdef const KernelC* kp = &kernel.k
+    cdef const double* xp = vec_ptr(x)
+    cdef const double* mp = sca_ptr(m)
+    cdef const signed char* php = &phase[0]
+    cdef double* rp = &rho[0]
+    cdef double w0 = kernel_w(kp, 0.0)
+    cdef int colour, t, ncol, i
+    cdef bint do_phase = P.n_f != NULL
+    with nogil:
+        for q in prange(nq, num_threads=n_threads, schedule="static"):
+            i = H.query[q]
+            rp[i] = 0.0
+            if do_phase:
+                P.n_f[i] = 0.0
+        for colour in range(2):
+            ncol = (H.nslab - colour + 1) // 2
+            for t in prange(ncol, num_threads=n_threads, schedule="dynamic", chunksize=1):
+                density_slab(2 * t + colour, &H, xp, mp, php, kp, &box.b, w0, rp, &P)
+
+
+cdef inline void pair_term(int i, int j, const AccelArgs* A, double r2, const double* d,
+                           double* G, const bint do_visc, const bint do_pf) noexcept nogil:
+    """G_ij: a_i gets m_j G_ij and a_j gets -m_i G_ij (the terms of `accel_row`).
+
+    G_ij = -(P_i/rho_i^2 + P_j/rho_j^2) F r_ij + 2 mu/(rho_i rho_j) F v_ij
+           + s_ij shape(r) r_ij / (r m_i m_j),   F = (1/r) dW/dr.
+    P/rho^2, 1/rho and 1/m come from per-particle arrays: no division per pair but
+    the 1/r of the pairwise force.
+    """
+    cdef const KernelC* kp = A.kp
+    cdef double r = sqrt(r2), fr = kernel_fr(kp, r)
+    cdef double rmin = 1e-12 * kp.h, gv
+    cdef double gp = -(A.pr[i] + A.pr[j]) * fr
+    cdef int pi, pj
+    if do_pf:
+        pi = A.phase[i]
+        pj = A.phase[j]
+        gp = gp + A.fp.s[pi][pj] * force_shape(A.fp, r, pi | pj) \
+            / (r if r > rmin else rmin) * (A.im[i] * A.im[j])
+    G[0] = gp * d[0]
+    G[1] = gp * d[1]
+    G[2] = gp * d[2]
+    if do_visc:
+        gv = A.two_mu * (A.irho[i] * A.irho[j]) * fr
+        G[0] = G[0] + gv * (A.vest[3 * i] - A.vest[3 * j])
+        G[1] = G[1] + gv * (A.vest[3 * i + 1] - A.vest[3 * j + 1])
+        G[2] = G[2] + gv * (A.vest[3 * i + 2] - A.vest[3 * j + 2])
+
+
+cdef inline long long accel_slab_t(int s, const HalfArgs* H, const AccelArgs* A,
+                                   const bint do_visc, const bint do_pf) noexcept nogil:
+    """One slab's rows.  do_visc and do_pf are constants in each caller below, so the
+    compiler builds one loop per effect set, without the terms a scene leaves out."""
+    cdef double h2 = A.kp.h * A.kp.h, r2, mi, mj, ax, ay, az
+    cdef double d[3]
+    cdef double G[3]
+    cdef double* acc = A.acc
+    cdef long long q, k, npairs = 0
+    cdef int i, j
+    for q in range(H.srow[s], H.srow[s + 1]):
+        i = H.query[q]
+        mi = A.m[i]
+        ax = 0.0
+        ay = 0.0
+        az = 0.0
+        for k in range(H.hoffs[q], H.hoffs[q + 1]):
+            j = H.nb[k]
+            r2 = pair_r2(A.x, i, j, A.box, d)
+            if r2 >= h2:
+                continue
+            pair_term(i, j, A, r2, d, G, do_visc, do_pf)
+            mj = A.m[j]
+            ax += mj * G[0]
+            ay += mj * G[1]
+            az += mj * G[2]
+            if A.phase[j] == 0:
+                npairs += 2
+                if H.slab[j] <= s + 1:
+                    acc[3 * j] -= mi * G[0]
+                    acc[3 * j + 1] -= mi * G[1]
+                    acc[3 * j + 2] -= mi * G[2]
+            else:
+                npairs += 1
+        acc[3 * i] += ax
+        acc[3 * i + 1] += ay
+        acc[3 * i + 2] += az
+    if s == H.nslab - 1:
+        for q in range(H.nwrap):
+            i = H.query[H.wrap_q[q]]
+            j = H.nb[H.wrap_k[q]]
+            r2 = pair_r2(A.x, i, j, A.box, d)
+            if r2 < h2:
+                pair_term(i, j, A, r2, d, G, do_visc, do_pf)
+                mi = A.m[i]
+                acc[3 * j] -= mi * G[0]
+                acc[3 * j + 1] -= mi * G[1]
+                acc[3 * j + 2] -= mi * G[2]
+    return npairs
+
+
+cdef long long accel_slab_p(int s, const HalfArgs* H, const AccelArgs* A) noexcept nogil:
+    return accel_slab_t(s, H, A, False, False)
+
+
+cdef long long accel_slab_pv(int s, const HalfArgs* H, const AccelArgs* A) noexcept nogil:
+    return accel_slab_t(s, H, A, True, False)
+
+
+cdef long long accel_slab_pf(int s, const HalfArgs* H, const AccelArgs* A) noexcept nogil:
+    return accel_slab_t(s, H, A, False, True)
+
+
+cdef long long accel_slab_pvf(int s, const HalfArgs* H, const AccelArgs* A) noexcept nogil:
+    return accel_slab_t(s, H, A, True, True)
+
+
+cdef long long accel_slab(int s, const HalfArgs* H, const AccelArgs* A) noexcept nogil:
+    """Dispatch to the loop of the scene's effect set (pressure always; viscosity and
+    the pairwise force when declared)."""
+    if A.do_visc:
+        if A.do_pf:
+            return accel_slab_pvf(s, H, A)
+        return accel_slab_pv(s, H, A)
+    if A.do_pf:
+        return accel_slab_pf(s, H, A)
+    return accel_slab_p(s, H, A)
+
+
+def accelerations_half(double[:, ::1] x, double[:, ::1] vest, double[::1] rho,
+                       double[::1] p, double[::1] m, signed char[::1] phase,
+                       int[::1] query, long long[::1] hoffs, int[::1] hnb, int[::1] slab,
+                       long long[::1] slab_rows, long long[::1] wrap_k,
+                       long long[::1] wrap_q, CKernel kernel, CBox box, double mu,
+                       CForce force, g, double[:, ::1] acc, int n_threads=1):
+    """Eq 5 for the fluid rows over a half list (the terms of `accelerations`).
+
+    Each fluid pair is evaluated once.  Returns the number of pairs within h,
+    counted as the full rows count them (a fluid pair twice, a solid pair once).
+    """
+    cdef Py_ssize_t nq = query.shape[0], q
+    if nq == 0:
+        return 0
+    cdef HalfArgs H = half_args(query, hoffs, hnb, slab, slab_rows, wrap_k, wrap_q)
+    cdef AccelArgs A
+    cdef ForceC fdummy
+    fdummy.kind = F_NONE
+    A.x = vec_ptr(x)
+    A.vest = vec_ptr(vest)
+    A.rho = sca_ptr(rho)
+    A.p = sca_ptr(p)
+    A.m = sca_ptr(m)
+    A.phase = &phase[0]
+    A.offs = &hoffs[0]
+    A.nb = H.nb
+    A.kp = &kernel.k
+    A.box = &box.b
+    A.two_mu = 2.0 * mu
+    A.do_visc = mu > 0.0
+    A.do_pf = force is not None and force.f.kind != F_NONE
+    A.fp = &force.f if A.do_pf else &fdummy
+    A.g[0] = g[0]
+    A.g[1] = g[1]
+    A.g[2] = g[2]
+    A.acc = &acc[0, 0]
+    cdef Py_ssize_t n = rho.shape[0], jj
+    pr_arr = np.empty(n)
+    irho_arr = np.empty(n)
+    im_arr = np.empty(n)
+    cdef double[::1] pr = pr_arr
+    cdef double[::1] irho = irho_arr
+    cdef double[::1] im = im_arr
+    A.pr = &pr[0]
+    A.irho = &irho[0]
+    A.im = &im[0]
+    cdef double* ap = &acc[0, 0]
+    cdef long long npairs = 0
+    cdef int i, colour, t, ncol
+    with nogil:
+        for jj in prange(n, num_threads=n_threads, schedule="static"):
+            irho[jj] = 1.0 / rho[jj]
+            pr[jj] = p[jj] * irho[jj] * irho[jj]
+            im[jj] = 1.0 / m[jj]
+        for q in prange(nq, num_threads=n_threads, schedule="static"):
+            i = H.query[q]
+            ap[3 * i] = 0.0
+            ap[3 * i + 1] = 0.0
+            ap[3 * i + 2] = 0.0
+        for colour in range(2):
+            ncol = (H.nslab - colour + 1) // 2
+            for t in prange(ncol, num_threads=n_threads, schedule="dynamic", chunksize=1):
+                npairs += accel_slab(2 * t + colour, &H, &A)
+        for q in prange(nq, num_threads=n_threads, schedule="static"):
+            i = H.query[q]
+            ap[3 * i] = ap[3 * i] + A.g[0]
+            ap[3 * i + 1] = ap[3 * i + 1] + A.g[1]
+            ap[3 * i + 2] = ap[3 * i + 2] + A.g[2]
+    return npairs

@@ -1,9 +1,16 @@
 """`pysph-frac bench`: particle-steps and pair interactions per second.
 
-Case: a periodic box of n^3 fluid particles on a perturbed cubic
-lattice (default n = 40: 64,000 particles, N = 40 -> ~170 neighbours), full PF
-physics (pressure, Morris viscosity, pairwise force, gravity off), 1 and 2 threads.
-The timed loop excludes set-up; the neighbour-list rebuilds it triggers are included.
+Case: a periodic box of n^3 fluid particles on a perturbed cubic lattice (default
+n = 40: 64,000 particles, N = 40 -> ~170 neighbours), full PF physics (pressure,
+Morris viscosity, pairwise force, gravity off), 1 and 2 threads, two flows:
+
+- ``still``: velocities ~1 cm/s, no list rebuild in the timed window (the pair loops);
+- ``flow``: a shear flow v_x = U sin(2 pi z / L) with U = 1 m/s (the speeds of the
+  fracture runs), which rebuilds the list every few steps.
+
+The half list (each fluid pair once, the default) is timed beside the full rows in
+the same run.  The timed loop excludes set-up; the list builds it triggers are
+included and their share is printed.
 """
 
 from __future__ import annotations
@@ -25,7 +32,8 @@ from .simulation import Simulation
 
 
 def build_case(n: int = 40, dx: float = 2e-4, threads: int = 1, seed: int = 0,
-               pf: bool = True) -> Simulation:
+               pf: bool = True, half_list: bool = True, shear: float = 0.0) -> Simulation:
+    """The bench box; `shear` [m/s] adds v_x = shear sin(2 pi z / L)."""
     rng = np.random.default_rng(seed)
     g = (np.arange(n) + 0.5) * dx
     x = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
@@ -33,17 +41,31 @@ def build_case(n: int = 40, dx: float = 2e-4, threads: int = 1, seed: int = 0,
     ps = ParticleSet.from_arrays(x, 1000.0 * dx**3)
     ps.v[:] = rng.normal(0.0, 0.01, ps.v.shape)
     L = n * dx
+    if shear:
+        ps.v[:, 0] += shear * np.sin(2 * np.pi * x[:, 2] / L)
     force = PairwiseForce2019(s_ff=1.5e-5, s_sf=0.0) if pf else None
     return Simulation(ps, Domain([0, 0, 0], [L, L, L], [True] * 3),
                       WendlandC2(h=support_from_n(dx)), Tait(c=10.0), mu=1.296e-3,
-                      force=force, n_threads=threads)
+                      force=force, n_threads=threads, half_list=half_list)
 
 
-def run_case(n: int, threads: int, steps: int, pf: bool = True) -> dict:
-    sim = build_case(n, threads=threads, pf=pf)
+def run_case(n: int, threads: int, steps: int, pf: bool = True,
+             half_list: bool = True, shear: float = 0.0) -> dict:
+    sim = build_case(n, threads=threads, pf=pf, half_list=half_list, shear=shear)
     sim.attach()
     sim.run(n_steps=5)  # warm-up
     b0 = sim.nlist.n_builds
+    build_s = [0.0]
+    build = sim.nlist.build
+
+    def timed_build(*args, **kw):
+        t = time.perf_counter()
+        try:
+            return build(*args, **kw)
+        finally:
+            build_s[0] += time.perf_counter() - t
+
+    sim.nlist.build = timed_build
     t0 = time.perf_counter()
     pairs = 0
     for _ in range(steps):
@@ -53,6 +75,7 @@ def run_case(n: int, threads: int, steps: int, pf: bool = True) -> dict:
     nf = sim.particles.n_fluid
     return {
         "particles": nf, "threads": threads, "steps": steps, "pf": pf, "wall_s": wall,
+        "half_list": half_list, "shear_m_s": shear, "list_build_s": build_s[0],
         "particle_steps_per_s": nf * steps / wall,
         "particle_steps_per_s_per_thread": nf * steps / wall / threads,
         "pairs_per_s": pairs / wall,
@@ -100,23 +123,44 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--steps", type=int, default=20)
     ap.add_argument("--threads", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--no-pf", action="store_true", help="switch the pairwise force off")
+    ap.add_argument("--shear", type=float, default=1.0,
+                    help="amplitude U [m/s] of the 'flow' case (0: leave it out)")
+    ap.add_argument("--no-full", action="store_true",
+                    help="leave out the full-row runs (the half list's peer)")
     ap.add_argument("--json", help="write results to this file")
     a = ap.parse_args(argv)
     print(f"machine: {platform.processor() or platform.machine()}, "
           f"{_core.max_threads()} OpenMP threads available, OpenMP={_core.openmp_enabled()}")
     results = []
+    flows = [("still", 0.0)] + ([("flow", a.shear)] if a.shear > 0 else [])
     for t in a.threads:
-        r = run_case(a.n, t, a.steps, pf=not a.no_pf)
-        results.append(r)
-        print(f"threads={t}: {r['particles']} particles, {r['neighbours_per_particle']:.1f} "
-              f"neighbours, {r['particle_steps_per_s']:.3e} particle-steps/s "
-              f"({r['particle_steps_per_s_per_thread']:.3e} per thread), "
-              f"{r['pairs_per_s']:.3e} pairs/s, {r['list_rebuilds']} list rebuilds")
+        for flow, u in flows:
+            runs = {}
+            for half in (True,) if a.no_full else (True, False):
+                r = run_case(a.n, t, a.steps, pf=not a.no_pf, half_list=half, shear=u)
+                r["flow"] = flow
+                runs[half] = r
+                results.append(r)
+                print(f"threads={t} {flow:5s} {'half list' if half else 'full rows'}: "
+                      f"{r['particles']} particles, {r['neighbours_per_particle']:.1f} "
+                      f"neighbours, {r['particle_steps_per_s']:.3e} particle-steps/s "
+                      f"({r['particle_steps_per_s_per_thread']:.3e} per thread), "
+                      f"{r['pairs_per_s']:.3e} pairs/s, {r['list_rebuilds']} list builds "
+                      f"({100 * r['list_build_s'] / r['wall_s']:.0f} % of the time)")
+            if len(runs) == 2:
+                gain = runs[True]["particle_steps_per_s"] / runs[False]["particle_steps_per_s"]
+                print(f"threads={t} {flow:5s} half list / full rows: {gain:.2f}x")
+    one = {(r["flow"], r["half_list"]): r for r in results if r["threads"] == 1}
+    for r in results:
+        base = one.get((r["flow"], r["half_list"]))
+        if r["threads"] > 1 and base is not None:
+            print(f"threads={r['threads']} {r['flow']:5s} "
+                  f"{'half list' if r['half_list'] else 'full rows'}: "
+                  f"{r['particle_steps_per_s'] / base['particle_steps_per_s']:.2f}x one thread")
     if a.json:
         with open(a.json, "w") as fh:
             json.dump(results, fh, indent=2)
     return 0
-
 
 if __name__ == "__main__":
     raise SystemExit(main())

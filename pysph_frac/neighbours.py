@@ -7,6 +7,10 @@ Only the rows the scene needs are built:
   transpose of the fluid rows (no second search).  Solids far from any fluid
   cost nothing beyond one counting-sort pass.
 The solid-solid part of a fixed solid's density never changes and is summed once.
+
+The density and momentum loops run over a *half* list derived from the fluid rows
+(`HalfList`: each fluid-fluid pair once, grouped in slabs along z so that threads
+never write the same particle); the wall loops use the full rows.
 """
 
 from __future__ import annotations
@@ -31,6 +35,51 @@ class NeighbourList:
         return int(self.offsets[-1])
 
 
+@dataclass
+class HalfList:
+    """The fluid rows with each fluid-fluid pair once (`_core.half_rows`).
+
+    Row q keeps the solid neighbours of query[q] and its fluid neighbours j > i.
+    ``slab`` is each particle's slab (bands of cell planes along z, at least one
+    cutoff thick, 1 or an even number of them), ``slab_rows`` the row range of
+    each slab; ``wrap_k``/``wrap_q`` the entries that cross a periodic z boundary.
+    """
+    offsets: np.ndarray    # int64 (nq+1)
+    nbrs: np.ndarray       # int32
+    slab: np.ndarray       # int32 per particle
+    slab_rows: np.ndarray  # int64 (nslab+1)
+    wrap_k: np.ndarray     # int64
+    wrap_q: np.ndarray     # int64
+
+    @property
+    def n_slabs(self) -> int:
+        return len(self.slab_rows) - 1
+
+    def args(self) -> tuple:
+        """The arguments the compiled half-list loops take after the query."""
+        return (self.offsets, self.nbrs, self.slab, self.slab_rows, self.wrap_k, self.wrap_q)
+
+
+def z_slabs(cz: np.ndarray, nz: int) -> tuple[np.ndarray, int]:
+    """Slab of each cell-plane index cz along z, and the number of slabs.
+
+    Slabs are bands of at least `cell_reach` planes (at least one cutoff thick), 1 or
+    an even number of them; from 8 slabs on a multiple of 4, with sizes that alternate
+    within one plane, so that each colour's slabs are equally thick and share out
+    evenly over 2 or 4 threads.  The slabs depend on the geometry only, never on the
+    thread count.
+    """
+    reach = _core.cell_reach()
+    nslab = max(1, nz // reach)
+    if nslab >= 8:
+        nslab -= nslab % 4
+    elif nslab > 1:
+        nslab -= nslab % 2
+    start = (np.arange(nslab + 1) * nz) // nslab
+    slab = np.searchsorted(start, cz, side="right") - 1
+    return np.clip(slab, 0, nslab - 1).astype(np.int32), nslab
+
+
 class VerletNeighbours:
     """Rebuilds the lists when the two largest fluid displacements sum to more than skin.
 
@@ -38,15 +87,21 @@ class VerletNeighbours:
     ----------
     h : kernel support [m]; skin : extra search radius [m] (default 0.15 h);
     sort : keep particles in cell order for memory locality.
+    half : also build the half list (`HalfList`; needs sort).
     """
 
-    def __init__(self, h: float, skin: float | None = None, sort: bool = True) -> None:
+    def __init__(self, h: float, skin: float | None = None, sort: bool = True,
+                 half: bool = True) -> None:
         self.h = float(h)
         self.skin = 0.15 * self.h if skin is None else float(skin)
         if self.skin < 0:
             raise ValueError("skin must be >= 0")
         self.cutoff = self.h + self.skin
         self.sort = sort
+        if half and not sort:
+            raise ValueError("the half list needs the cell-order sort (sort=True)")
+        self.half_enabled = half
+        self.half: HalfList | None = None
         self.x_build: np.ndarray | None = None
         self.n_builds = 0
         self.fluid: NeighbourList | None = None
@@ -93,6 +148,12 @@ class VerletNeighbours:
         offs, nb = _core.query_neighbours(x, fluid_idx, coord, start, lst, ncell, domain.cbox,
                                           self.cutoff, ps.phase, -1, n_threads)
         self.fluid = NeighbourList(offs, nb, fluid_idx)
+        self.half = None
+        if self.half_enabled:
+            slab, nslab = z_slabs(coord[:, 2], int(ncell[2]))
+            hoffs, hnb, slab_rows, wrap_k, wrap_q = _core.half_rows(
+                offs, nb, fluid_idx, ps.phase, slab, nslab, n_threads)
+            self.half = HalfList(hoffs, hnb, slab, slab_rows, wrap_k, wrap_q)
         has_solid = bool(np.any(ps.phase == SOLID))
         self._has_solid_nbr = None
         if has_solid:
@@ -138,3 +199,4 @@ class VerletNeighbours:
     def invalidate(self) -> None:
         """Force a rebuild (after insertion or removal of particles)."""
         self.x_build = None
+

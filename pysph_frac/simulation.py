@@ -103,6 +103,10 @@ class Simulation:
     dx : initial particle spacing [m] (used by walls and reports).
     health : the run-health monitor, asked after every step (default HealthMonitor():
         stops on non-finite values and on lost mass, warns on the rest).
+    half_list : evaluate each fluid-fluid pair once in the density and momentum loops
+        (Newton's third law; default).  False: every pair from both sides (the full
+        rows), which is slower and equal to round-off.  Either way the results are
+        bitwise independent of the thread count.
     """
 
     def __init__(
@@ -122,6 +126,7 @@ class Simulation:
         dx: float | None = None,
         n_table: int = 8193,
         health: HealthMonitor | None = None,
+        half_list: bool = True,
     ) -> None:
         if mu < 0 or not math.isfinite(mu):
             raise ParameterError(f"mu: must be >= 0 Pa s, got {mu!r}")
@@ -140,6 +145,11 @@ class Simulation:
         self.dx = float(dx) if dx is not None else None
         self.n_table = n_table
         self.skin = skin
+        self.half_list = bool(half_list)
+        #: per particle (n_f, n_s, solid colour gradient) from this step's density pass
+        #: when the wall asks for them (WallBoundary.wants_phase_densities), else None
+        self.phase_densities: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._phase_buf: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self.time = 0.0
         self.step = 0
         self.dt = math.nan
@@ -189,7 +199,7 @@ class Simulation:
             if comp is not None:
                 object.__setattr__(comp, "_owner", self)
         self.cforce = self.force.compiled(self.h, self.n_table) if self.force else None
-        self.nlist = VerletNeighbours(self.h, self.skin)
+        self.nlist = VerletNeighbours(self.h, self.skin, half=self.half_list)
         self.domain.check_cutoff(self.nlist.cutoff)
         self._index()
         self.wall.setup(self)
@@ -237,20 +247,17 @@ class Simulation:
 
     # -- one step ---------------------------------------------------------------
     def update_density(self) -> None:
-        """Wrap, refresh the neighbour list if needed, then Eq 6 and Eq 7."""
+        """Wrap, refresh the neighbour list if needed, then Eq 6 and Eq 7.
+
+        The solids first (their density depends on positions only), so that the
+        fluid pass can also give the wall its phase densities and solid colour
+        gradient, which divide by the solids' density (``phase_densities``).
+        """
         ps, nl = self.particles, self.nlist
         _core.wrap_periodic(ps.x, self.moving_idx, self.domain.cbox)
         if nl.needs_rebuild(ps, self.moving_idx, self.domain):
             if nl.build(ps, self.domain, self.ckernel, self.n_threads):
                 self._index()
-        fl = nl.fluid
-        _core.summation_density(ps.x, ps.m, fl.query, fl.offsets, fl.nbrs, self.ckernel,
-                                self.domain.cbox, ps.rho, None, True, self.n_threads)
-        self.eos.apply(ps.rho, fl.query, ps.p, self.eos.p_min, self.n_threads)
-        for src in self.sources:  # e.g. an outlet's tension-free buffer
-            hook = getattr(src, "adjust_pressure", None)
-            if hook is not None:
-                hook(self)
         sl = nl.solid
         if len(sl.query):
             mode = self.wall.solid_pressure
@@ -263,9 +270,36 @@ class Simulation:
                                         self.n_threads)
                 self.eos.apply(ps.rho, sl.query, ps.p, 0.0 if mode == "clamp" else -math.inf,
                                self.n_threads)
+        fl = nl.fluid
+        self.phase_densities = None
+        if nl.half is not None:
+            phase = None
+            if len(sl.query) and self.wall.wants_phase_densities():
+                n = len(ps)
+                if self._phase_buf is None or len(self._phase_buf[0]) != n:
+                    self._phase_buf = (np.empty(n), np.empty(n), np.empty((n, 3)))
+                phase = self._phase_buf
+            _core.summation_density_half(ps.x, ps.m, ps.phase, fl.query, *nl.half.args(),
+                                         self.ckernel, self.domain.cbox, ps.rho,
+                                         self.n_threads, *(phase or (None, None, None)))
+            self.phase_densities = phase
+        else:
+            _core.summation_density(ps.x, ps.m, fl.query, fl.offsets, fl.nbrs, self.ckernel,
+                                    self.domain.cbox, ps.rho, None, True, self.n_threads)
+        self.eos.apply(ps.rho, fl.query, ps.p, self.eos.p_min, self.n_threads)
+        for src in self.sources:  # e.g. an outlet's tension-free buffer
+            hook = getattr(src, "adjust_pressure", None)
+            if hook is not None:
+                hook(self)
 
     def update_accelerations(self) -> None:
-        ps, fl = self.particles, self.nlist.fluid
+        ps, fl, half = self.particles, self.nlist.fluid, self.nlist.half
+        if half is not None:
+            self.n_pairs = _core.accelerations_half(
+                ps.x, ps.vest, ps.rho, ps.p, ps.m, ps.phase, fl.query, *half.args(),
+                self.ckernel, self.domain.cbox, self.mu, self.cforce, self.gravity, ps.a,
+                self.n_threads)
+            return
         self.n_pairs = _core.accelerations(
             ps.x, ps.vest, ps.rho, ps.p, ps.m, ps.phase, fl.query, fl.offsets, fl.nbrs,
             self.ckernel, self.domain.cbox, self.mu, self.cforce, self.gravity, ps.a,

@@ -40,6 +40,9 @@ class WallBoundary(Component):
     and pressure update and before the accelerations (it may move fluid particles and
     change their velocities); ``state()``/``restore()`` carry its counters through a
     checkpoint.  ``needs_solid_density`` says whether the solids' density is summed.
+    ``wants_phase_densities()`` asks the density pass for each fluid particle's n_f,
+    n_s and solid colour gradient (``sim.phase_densities``), so that ``apply`` need
+    not walk the rows again.
 
     The outermost layers of a finite wall lack kernel support behind them, so their
     summation density and EOS pressure are too low (docs/model.md §2 caveat).  The
@@ -61,6 +64,10 @@ class WallBoundary(Component):
 
     def setup(self, sim: Simulation) -> None:
         """Called once by ``Simulation.attach``."""
+
+    def wants_phase_densities(self) -> bool:
+        """Whether ``apply`` reads ``sim.phase_densities`` (asked at every step)."""
+        return False
 
     @abstractmethod
     def apply(self, sim: Simulation) -> None:
@@ -162,6 +169,9 @@ class ProximityRatioWall(WallBoundary):
             self.n_bounced = 0    # cumulative count of bounce-backs
         self.last_phi = None
 
+    def wants_phase_densities(self) -> bool:
+        return self.normal == "solid"
+
     def effects(self) -> list[str]:
         return [f"proximity-ratio bounce-back (phi < {self.threshold:g}, "
                 f"normal from {self.normal} colour)"]
@@ -171,13 +181,18 @@ class ProximityRatioWall(WallBoundary):
         if rows is None or len(rows.query) == 0:
             return
         ps = sim.particles
-        nq = len(rows.query)
-        n_f = np.empty(nq)
-        n_s = np.empty(nq)
-        grad_c = np.empty((nq, 3))
-        _core.phase_densities(ps.x, ps.m, ps.rho, ps.phase, rows.query, rows.offsets,
-                              rows.nbrs, sim.ckernel, sim.domain.cbox, n_f, n_s, grad_c,
-                              sim.n_threads, 1 if self.normal == "solid" else 0)
+        fused = sim.phase_densities if self.normal == "solid" else None
+        if fused is not None:      # from the density pass of this step (same positions)
+            q = rows.query
+            n_f, n_s, grad_c = fused[0][q], fused[1][q], fused[2][q]
+        else:
+            nq = len(rows.query)
+            n_f = np.empty(nq)
+            n_s = np.empty(nq)
+            grad_c = np.empty((nq, 3))
+            _core.phase_densities(ps.x, ps.m, ps.rho, ps.phase, rows.query, rows.offsets,
+                                  rows.nbrs, sim.ckernel, sim.domain.cbox, n_f, n_s, grad_c,
+                                  sim.n_threads, 1 if self.normal == "solid" else 0)
         phi = n_f / (n_f + n_s)
         n0 = sim.eos.rho0 / ps.m[rows.query]
         if self.stray_fraction > 0 and sim.eos.p_min < 0.0:   # (none to remove otherwise)
