@@ -128,7 +128,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-full", action="store_true",
                     help="leave out the full-row runs (the half list's peer)")
     ap.add_argument("--json", help="write results to this file")
-    a = ap.parse_args(argv)
+    ap.add_argument("--effects", action="store_true",
+                    help="the cost per step of each effect of a scene instead "
+                         "(pysph-frac bench --effects --help)")
+    args = list(argv) if argv is not None else None
+    if args is None:
+        import sys
+        args = sys.argv[1:]
+    if "--effects" in args:
+        from .bench_effects import main as effects_main
+        return effects_main([x for x in args if x != "--effects"])
+    a = ap.parse_args(args)
     print(f"machine: {platform.processor() or platform.machine()}, "
           f"{_core.max_threads()} OpenMP threads available, OpenMP={_core.openmp_enabled()}")
     results = []

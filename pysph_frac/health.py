@@ -178,10 +178,9 @@ class HealthMonitor(Component):
         self.checked += 1
         ps = sim.particles
         idx = sim.moving_idx
+        vmax, _, rho_max, n_bad = (_core.state_extrema(ps.x, ps.v, ps.a, ps.rho, idx)
+                                   if len(idx) else (0.0, 0.0, -math.inf, 0))
         if self.nonfinite != "off":
-            bad = (~np.isfinite(ps.x[idx]).all(axis=1) | ~np.isfinite(ps.v[idx]).all(axis=1)
-                   | ~np.isfinite(ps.rho[idx]))
-            n_bad = int(bad.sum())
             if n_bad or not math.isfinite(sim.dt):
                 self._flag(sim, "nonfinite", float(n_bad),
                            f"{n_bad} particle(s) with non-finite x, v or rho, dt = {sim.dt!r}")
@@ -201,11 +200,10 @@ class HealthMonitor(Component):
             return
         rho0, c = sim.eos.rho0, sim.eos.c
         if self.density != "off":
-            comp = float(np.max(ps.rho[f])) / rho0 - 1.0
+            comp = float(rho_max) / rho0 - 1.0
             if comp > self.max_compression:
                 self._flag(sim, "density", comp, f"max(rho/rho0 - 1) = {comp:.3g} > "
                            f"{self.max_compression:g}")
-        vmax = float(np.sqrt(np.max(np.einsum("ij,ij->i", ps.v[f], ps.v[f]))))
         if self.mach != "off":
             ma = vmax / c
             if ma > self.max_mach:

@@ -6,8 +6,6 @@ import math
 from abc import abstractmethod
 from typing import TYPE_CHECKING
 
-import numpy as np
-
 from . import _core
 from .params import Component, Param
 from .registry import register
@@ -91,8 +89,7 @@ class ModifiedVelocityVerlet(Integrator):
         """The three limits [s] at the current state."""
         ps, idx = sim.particles, sim.moving_idx
         if len(idx):
-            vmax = float(np.sqrt(np.max(np.einsum("ij,ij->i", ps.v[idx], ps.v[idx]))))
-            amax = float(np.sqrt(np.max(np.einsum("ij,ij->i", ps.a[idx], ps.a[idx]))))
+            vmax, amax, _, _ = _core.state_extrema(ps.x, ps.v, ps.a, ps.rho, idx)
         else:
             vmax = amax = 0.0
         return self.limit_values(sim.h, sim.eos.c, sim.eos.rho0, sim.mu, vmax, amax)

@@ -272,3 +272,23 @@ def test_timestep_limits_equal_reference(scene):
     assert lim["viscous"] == pytest.approx(5.0e-3, rel=0.02)
     vmax = np.max(np.linalg.norm(ps.v[f], axis=1))
     assert lim["acoustic"] == pytest.approx(0.25 * scene.h / (3 * (2.5 + vmax)), rel=1e-14)
+
+
+def test_state_extrema_equal_numpy():
+    """The one-pass extrema behind the time step and the health checks."""
+    rng = np.random.default_rng(5)
+    x, v, a = (rng.normal(size=(200, 3)) for _ in range(3))
+    rho = rng.uniform(900.0, 1100.0, 200)
+    idx = np.arange(0, 200, 3, dtype=np.int32)
+    vmax, amax, rmax, bad = _core.state_extrema(x, v, a, rho, idx)
+    assert vmax == np.sqrt(np.max(np.einsum("ij,ij->i", v[idx], v[idx])))
+    assert amax == np.sqrt(np.max(np.einsum("ij,ij->i", a[idx], a[idx])))
+    assert rmax == rho[idx].max() and bad == 0
+    # non-finite values: counted per particle; a NaN makes its maximum NaN
+    v[idx[1], 2] = np.nan
+    x[idx[2], 0] = np.inf
+    rho[idx[3]] = np.nan
+    a[idx[4], 1] = np.nan
+    a[1, 1] = np.nan                       # not in idx: ignored
+    vmax, amax, _, bad = _core.state_extrema(x, v, a, rho, idx)
+    assert np.isnan(vmax) and np.isnan(amax) and bad == 3

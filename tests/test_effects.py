@@ -144,3 +144,73 @@ def test_solid_scene_declares_its_wall(slab, mode):
     sim.attach()
     assert _has(sim.effects(), "solid particles")
     assert len(sim.nlist.solid.query) > 0
+
+
+def _wall_scene(slab, const, **kw):
+    base = dict(mu=const.MU, force=pf.PairwiseForce2019(s_ff=const.S_FF, s_sf=const.S_SF),
+                gravity=const.G, wall=pf.NoWall(solid_pressure="clamp"))
+    base.update(kw)
+    sim = slab(nxy=8, n_fluid=5, n_solid=4, perturb=0.15, v_sigma=0.2, seed=77, **base)
+    sim.attach()
+    return sim
+
+
+def test_switching_each_effect_off_removes_exactly_its_term(slab, const):
+    """Fluid on a wall with every effect on; each one switched off in turn.
+
+    The density and pressure do not change at all, and the accelerations lose exactly
+    the term of the NumPy reference (pressure + viscosity + pairwise force + g)."""
+    full = _wall_scene(slab, const)
+    ps = full.particles
+    d = full.domain
+    box = (d.lo, d.hi, d.periodic)
+    s = np.array([[const.S_FF, const.S_SF], [const.S_SF, 0.0]])
+    rho = ps.rho.copy()
+    rho[~np.isfinite(rho) | (rho <= 0)] = const.RHO0   # solids far from fluid: never read
+    terms = {
+        "viscosity": ref.viscous_acceleration(ps.x, ps.vest, rho, ps.m, ps.phase, const.MU,
+                                              full.h, ref.wendland_c2_dwdr, *box),
+        "force": ref.pairwise_acceleration(ps.x, ps.m, ps.phase, s, full.h, None, *box),
+        "gravity": np.broadcast_to(const.G, ps.a.shape),
+    }
+    off = {"viscosity": {"mu": 0.0}, "force": {"force": None}, "gravity": {"gravity": None}}
+    f = ps.phase == pf.FLUID
+    for name, kw in off.items():
+        sim = _wall_scene(slab, const, **kw)
+        q = sim.particles
+        assert np.array_equal(q.id, ps.id)
+        assert np.array_equal(q.rho, ps.rho) and np.array_equal(q.p, ps.p), name
+        term = terms[name][f]
+        scale = np.max(np.abs(term))
+        assert scale > 0, name
+        diff = (ps.a - q.a)[f]
+        assert np.max(np.abs(diff - term)) < 1e-9 * max(scale, np.max(np.abs(ps.a[f]))), name
+        # and the effect list says it is gone
+        word = {"viscosity": "viscosity", "force": "pairwise force", "gravity": "gravity"}[name]
+        assert not _has(sim.effects(), word) and _has(full.effects(), word)
+
+
+def test_switching_the_bounce_back_off_changes_only_the_bounced(slab, const):
+    """The proximity-ratio wall acts after the density: rho and p are the same without it,
+    and the positions and velocities differ only for the particles it returned."""
+    kw = dict(perturb=0.15, v_sigma=0.2, seed=78, mu=const.MU, gravity=const.G,
+              force=pf.PairwiseForce2019(s_ff=const.S_FF, s_sf=const.S_SF))
+    sims = {}
+    for name, wall in (("plain", pf.NoWall(solid_pressure="clamp")),
+                       ("bounce", pf.ProximityRatioWall(solid_pressure="clamp"))):
+        sim = slab(nxy=8, n_fluid=5, n_solid=4, wall=wall, **kw)
+        sim.attach()
+        # push the lowest fluid layer into the wall, then take one step's forces
+        p = sim.particles
+        low = (p.phase == pf.FLUID) & (p.x[:, 2] < 4.6 * const.DX)
+        p.x[low, 2] -= 0.45 * const.DX
+        sim.update_forces()
+        sims[name] = sim
+    a, b = sims["plain"].particles, sims["bounce"].particles
+    assert np.array_equal(a.id, b.id)
+    assert np.array_equal(a.rho, b.rho) and np.array_equal(a.p, b.p)
+    moved = np.any(a.x != b.x, axis=1)
+    n = sims["bounce"].wall.n_bounced
+    assert n > 0 and int(moved.sum()) == n
+    assert np.array_equal(np.any(a.v != b.v, axis=1) & ~moved,
+                          np.zeros(len(moved), dtype=bool))
