@@ -188,22 +188,29 @@ class ConstantFluxInlet:
         n = self.n_inserted if self.feed != "layers" else self.n_layers * len(self.cells)
         return n * self.mass
 
+    def _piston_idx(self, sim: Any) -> np.ndarray:
+        """The fluid particles not yet past the release plane (fluid only: the cost
+        does not grow with the dry walls)."""
+        f = sim.fluid_idx
+        z = sim.particles.x[f, self.flow_axis]
+        return f[(z - self.release) * self.flow_sign < 0]
+
     def in_piston(self, sim: Any) -> np.ndarray:
-        ps = sim.particles
-        z = ps.x[:, self.flow_axis]
-        upstream = (z - self.release) * self.flow_sign < 0  # not yet past the release plane
-        return (ps.phase == FLUID) & upstream
+        """Mask of the fluid particles not yet past the release plane."""
+        mask = np.zeros(len(sim.particles), dtype=bool)
+        mask[self._piston_idx(sim)] = True
+        return mask
 
     def apply(self, sim: Any) -> None:
         ps = sim.particles
-        pis = self.in_piston(sim)
+        pis = self._piston_idx(sim)
         v = self.velocity
         if self.mode == "push":
             # a pushing (not pulling) inlet: only particles slower than q along the
             # flow are held at the inlet velocity; faster ones move freely
-            along = ps.v[:, self.flow_axis] * self.flow_sign
-            depth = (ps.x[:, self.flow_axis] - self.top) * self.flow_sign
-            pis &= (along < self.q_cells) | (depth < self.hold)
+            along = ps.v[pis, self.flow_axis] * self.flow_sign
+            depth = (ps.x[pis, self.flow_axis] - self.top) * self.flow_sign
+            pis = pis[(along < self.q_cells) | (depth < self.hold)]
         ps.v[pis] = v
         ps.vest[pis] = v
         ps.a[pis] = 0.0
@@ -232,15 +239,17 @@ class ConstantFluxInlet:
         ps = sim.particles
         ax = list(self.cross_axes)
         free = np.ones((n_layers, len(self.cells)), dtype=bool)
-        depth = (ps.x[:, self.flow_axis] - self.top) * self.flow_sign  # >= 0 below the plane
-        near = (ps.phase == FLUID) & (depth > -self.dx) & (depth < n_layers * self.dx)
-        if not near.any():
+        f = sim.fluid_idx
+        depth = (ps.x[f, self.flow_axis] - self.top) * self.flow_sign  # >= 0 below the plane
+        keep = (depth > -self.dx) & (depth < n_layers * self.dx)
+        if not keep.any():
             return free
+        near, depth = f[keep], depth[keep]
         cell3 = np.zeros((len(self.cells), 3))
         cell3[:, ax] = self.cells
         for k in range(n_layers):
-            sel = near & (np.abs(depth - k * self.dx) < self.dx)
-            if not sel.any():
+            sel = near[np.abs(depth - k * self.dx) < self.dx]
+            if not len(sel):
                 continue
             xn = ps.x[sel].copy()
             xn[:, self.flow_axis] = 0.0
@@ -442,18 +451,24 @@ class Outlet:
         self.removed_mass = 0.0
         self.removed = 0
 
-    def _beyond(self, sim: Any) -> np.ndarray:
-        return (sim.particles.x[:, self.axis] - self.position) * self.flow_sign
+    def _beyond(self, sim: Any) -> tuple[np.ndarray, np.ndarray]:
+        """The fluid particles and their distance past the plane [m] (fluid only: the
+        cost does not grow with the dry walls)."""
+        f = sim.fluid_idx
+        return f, (sim.particles.x[f, self.axis] - self.position) * self.flow_sign
 
     def apply(self, sim: Any) -> None:
         ps = sim.particles
-        beyond = self._beyond(sim) - self.buffer
-        out = (ps.phase == FLUID) & (beyond > 0)
-        if not np.any(out):
+        f, beyond = self._beyond(sim)
+        beyond = beyond - self.buffer
+        past = beyond > 0
+        if not np.any(past):
             return
-        if (self.slack > 0 and float(beyond[out].max()) <= self.slack
+        if (self.slack > 0 and float(beyond[past].max()) <= self.slack
                 and not sim.rebuild_due()):
             return
+        out = np.zeros(len(ps), dtype=bool)
+        out[f[past]] = True
         self.removed_mass += float(ps.m[out].sum())
         self.removed += int(out.sum())
         ps.remove(out)
@@ -461,14 +476,17 @@ class Outlet:
 
     def in_buffer(self, sim: Any) -> np.ndarray:
         """Mask of the fluid particles past the plane (outflow, not the fluid studied)."""
-        ps = sim.particles
-        return (ps.phase == FLUID) & (self._beyond(sim) > 0)
+        f, beyond = self._beyond(sim)
+        mask = np.zeros(len(sim.particles), dtype=bool)
+        mask[f[beyond > 0]] = True
+        return mask
 
     def adjust_pressure(self, sim: Any) -> None:
         """Floor the pressure of the particles past the plane at 0 (no EOS tension)."""
         if self.buffer <= 0 or sim.eos.p_min >= 0.0:   # a tension-free EOS floored it
             return
-        idx = np.flatnonzero(self.in_buffer(sim))
+        f, beyond = self._beyond(sim)
+        idx = f[beyond > 0]
         if len(idx):
             p = sim.particles.p
             p[idx] = np.maximum(p[idx], 0.0)

@@ -286,3 +286,11 @@ def test_an_output_folder_that_cannot_be_made_is_bad_input(capsys: pytest.Captur
     rc, _, err = run_cli(capsys, "run", "--steps", "1", "--out", str(blocker / "sub"))
     assert rc == 2 and "output.dir" in err and "cannot create or write" in err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["file"]
+
+
+def test_bench_effects_is_dispatched(capsys: pytest.CaptureFixture[str]) -> None:
+    from pysph_frac import bench
+    with pytest.raises(SystemExit) as exc:
+        bench.main(["--effects", "--help"])
+    assert exc.value.code == 0
+    assert "cost per step of each effect" in capsys.readouterr().out

@@ -10,7 +10,9 @@ it with
   step, the density integrated by the continuity equation), the SPH package's
   standard water deck;
 - ``summation``: hybrid/overlay sph/rhosum 1 + sph/taitwater/morris: the density
-  summed every step, as pysph_frac does (two pair loops).
+  summed every step, as pysph_frac does (two pair loops);
+- ``continuity5``: the standard deck with the list rebuilt every 5 steps whether
+  needed or not (``neigh_modify every 5 check no``, as LAMMPS's SPH examples do).
 
 pysph_frac runs its full step (summation density, Tait, Morris, and the pairwise
 force, which LAMMPS does not have) with the half list and with the full rows.
@@ -96,7 +98,7 @@ mass 1 {cs['m']!r}
     N = len(cs["x"])
     lmp.create_atoms(N, list(range(1, N + 1)), [1] * N, cs["x"].ravel().tolist(),
                      cs["v"].ravel().tolist())
-    if variant == "continuity":
+    if variant in ("continuity", "continuity5"):
         pair = (f"pair_style sph/taitwater/morris\n"
                 f"pair_coeff * * {cs['rho0']!r} {cs['c']!r} {cs['mu']!r} {h!r}")
     elif variant == "summation":
@@ -106,11 +108,13 @@ mass 1 {cs['m']!r}
                 f"{cs['mu']!r} {h!r}")
     else:
         raise ValueError(variant)
+    policy = ("every 5 delay 0 check no" if variant == "continuity5"
+              else "every 1 delay 0 check yes")
     lmp.commands_string(f"""
 set group all sph/rho {cs['rho0']!r}
 {pair}
 neighbor {cs['skin']!r} bin
-neigh_modify every 1 delay 0 check yes
+neigh_modify {policy}
 fix 1 all sph
 timestep {cs['dt']!r}
 thermo 0
@@ -161,7 +165,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--steps", type=int, default=20)
     ap.add_argument("--ranks", type=int, nargs="+", default=[1, 2],
                     help="thread counts for pysph_frac and rank counts for LAMMPS")
-    ap.add_argument("--variant", choices=["continuity", "summation"], default=None)
+    ap.add_argument("--variant", choices=["continuity", "summation", "continuity5"],
+                    default=None)
     ap.add_argument("--shear", type=float, default=0.0,
                     help="shear-flow amplitude U [m/s] (pysph_frac.bench 'flow': 1.0); "
                          "0: the still box")
@@ -174,7 +179,7 @@ def main(argv: list[str] | None = None) -> int:
             with open(a.json, "w") as fh:
                 json.dump(r, fh)
         return 0
-    variants = [a.variant] if a.variant else ["continuity", "summation"]
+    variants = [a.variant] if a.variant else ["continuity", "summation", "continuity5"]
     print(f"machine: {platform.machine()} {platform.processor()}, "
           f"{os.cpu_count()} cores; OMP_NUM_THREADS per process = thread count below")
     rows = []
@@ -188,7 +193,7 @@ def main(argv: list[str] | None = None) -> int:
         for v in variants:
             lr = run_lammps_ranks(a.n, a.steps, v, t, a.shear)
             rows.append(lr)
-            print(f"LAMMPS {v:10s} ranks={lr['ranks']}: "
+            print(f"LAMMPS {v:11s} ranks={lr['ranks']}: "
                   f"{lr['particle_steps_per_s']:.3e} particle-steps/s "
                   f"({lr['list_rebuilds']} list builds)")
             for r in ours.values():
