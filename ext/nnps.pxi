@@ -525,3 +525,43 @@ def half_rows(long long[::1] offs, int[::1] nbrs, int[::1] query, signed char[::
                         wq[w] = q
                         w += 1
     return hoffs_arr, hnb_arr, srow_arr, wk_arr, wq_arr
+
+
+
+cdef long long count_row(int i, long long k0, long long k1, const double[:, ::1] x,
+                         const int[::1] nbrs, const BoxC* box, double r2,
+                         const unsigned char* mp) noexcept nogil:
+    cdef double d[3]      # local: private to the thread
+    cdef long long k, c = 0
+    cdef int j
+    for k in range(k0, k1):
+        j = nbrs[k]
+        if mp != NULL and mp[j] == 0:
+            continue
+        d[0] = x[i, 0] - x[j, 0]
+        d[1] = x[i, 1] - x[j, 1]
+        d[2] = x[i, 2] - x[j, 2]
+        min_image(box, d)
+        if d[0] * d[0] + d[1] * d[1] + d[2] * d[2] < r2:
+            c += 1
+    return c
+
+
+def count_within(double[:, ::1] x, int[::1] query, long long[::1] offs, int[::1] nbrs,
+                 CBox box, double r, unsigned char[::1] mask=None, int n_threads=1):
+    """Per row q: the neighbours of query[q] closer than r (only those with mask[j] set,
+    if a mask is given).  A gather over the rows (int64 per row)."""
+    cdef Py_ssize_t nq = query.shape[0], q
+    out_arr = np.zeros(nq, dtype=np.int64)
+    if nq == 0:
+        return out_arr
+    cdef long long[::1] out = out_arr
+    cdef const unsigned char* mp = NULL
+    if mask is not None:
+        if mask.shape[0] < x.shape[0]:
+            raise ValueError("count_within: the mask needs one entry per particle")
+        mp = &mask[0]
+    with nogil:
+        for q in prange(nq, num_threads=n_threads, schedule="static"):
+            out[q] = count_row(query[q], offs[q], offs[q + 1], x, nbrs, &box.b, r * r, mp)
+    return out_arr

@@ -31,6 +31,7 @@ from typing import Any
 
 import numpy as np
 
+from . import _core
 from .domain import Domain
 from .eos import Tait
 from .forces import InteractionForce
@@ -309,10 +310,9 @@ def compressibility(sim: Simulation, surface: float = 0.8) -> dict[str, float]:
     if len(f) == 0:
         return empty
     h = sim.kernel.h
-    rows = np.repeat(np.arange(len(fl.query)), np.diff(fl.offsets))
-    d = sim.domain.minimum_image(ps.x[fl.nbrs] - ps.x[fl.query[rows]])
-    near = np.einsum("ij,ij->i", d, d) < h * h
-    count = np.bincount(rows[near], minlength=len(fl.query))
+    box = sim.domain.cbox
+    count = _core.count_within(ps.x, fl.query, fl.offsets, fl.nbrs, box, h, None,
+                               sim.n_threads)
     n = int(math.ceil(h / sim.dx))
     g = np.arange(-n, n + 1) * sim.dx
     lattice = int(np.sum(g[:, None, None] ** 2 + g[None, :, None] ** 2 + g[None, None, :] ** 2
@@ -320,8 +320,8 @@ def compressibility(sim: Simulation, surface: float = 0.8) -> dict[str, float]:
     at_surface = np.zeros(len(ps), dtype=bool)
     at_surface[fl.query] = count < surface * lattice
     # interior: no surface particle (itself included) within h
-    touched = np.zeros(len(fl.query), dtype=bool)
-    touched[rows[near & at_surface[fl.nbrs]]] = True
+    touched = _core.count_within(ps.x, fl.query, fl.offsets, fl.nbrs, box, h,
+                                 at_surface.view(np.uint8), sim.n_threads) > 0
     inner_row = ~touched & ~at_surface[fl.query]
     signed = ps.rho[f] / sim.eos.rho0 - 1.0
     dev = np.abs(signed)

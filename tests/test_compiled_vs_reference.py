@@ -292,3 +292,21 @@ def test_state_extrema_equal_numpy():
     a[1, 1] = np.nan                       # not in idx: ignored
     vmax, amax, _, bad = _core.state_extrema(x, v, a, rho, idx)
     assert np.isnan(vmax) and np.isnan(amax) and bad == 3
+
+
+def test_count_within_equals_numpy(scene):
+    """Neighbour counts within a radius over CSR rows (the compressibility monitor's
+    surface test), with and without a mask on the neighbours."""
+    ps, fl, d = scene.particles, scene.nlist.fluid, scene.domain
+    r = 0.8 * scene.h
+    rows = np.repeat(np.arange(len(fl.query)), np.diff(fl.offsets))
+    dd = ref.minimum_image(ps.x[fl.nbrs] - ps.x[fl.query[rows]], d.lo, d.hi, d.periodic)
+    near = np.einsum("ij,ij->i", dd, dd) < r * r
+    want = np.bincount(rows[near], minlength=len(fl.query))
+    got = _core.count_within(ps.x, fl.query, fl.offsets, fl.nbrs, d.cbox, r, None, 2)
+    assert np.array_equal(got, want) and want.max() > 10
+    mask = (ps.phase == FLUID)
+    want_f = np.bincount(rows[near & mask[fl.nbrs]], minlength=len(fl.query))
+    got_f = _core.count_within(ps.x, fl.query, fl.offsets, fl.nbrs, d.cbox, r,
+                               mask.view(np.uint8), 1)
+    assert np.array_equal(got_f, want_f) and np.any(want_f < want)
