@@ -284,6 +284,8 @@ def compressibility(sim: Simulation, surface: float = 0.8) -> dict[str, float]:
     particles and over the *interior* ones, the 99th percentile of the compression
     max(ρ/ρ0 − 1, 0) over all free fluid (a cut support only lowers ρ, so this side
     reads the same with or without an interior: thin rivulets and drops have none),
+    the 99th percentile of the dilation max(1 − ρ/ρ0, 0) over the interior (where a
+    low density is not a cut support: a tension-free EOS lets a flowing bulk dilate),
     and the Mach number v_max/c.
 
     Summation density (Eq 6) puts every particle within h of a free surface below ρ0
@@ -306,7 +308,7 @@ def compressibility(sim: Simulation, surface: float = 0.8) -> dict[str, float]:
     f = fl.query[free]
     empty = {"p99_all": 0.0, "median_all": 0.0, "p99_interior": 0.0,
              "median_interior": 0.0, "interior_fraction": 0.0, "p99_compression": 0.0,
-             "mach": 0.0}
+             "p99_dilation_interior": 0.0, "mach": 0.0}
     if len(f) == 0:
         return empty
     h = sim.kernel.h
@@ -327,12 +329,14 @@ def compressibility(sim: Simulation, surface: float = 0.8) -> dict[str, float]:
     dev = np.abs(signed)
     inner = inner_row[free]
     d_in = dev[inner] if inner.any() else np.zeros(1)
+    dil_in = np.maximum(-signed[inner], 0.0) if inner.any() else np.zeros(1)
     vmax = float(np.sqrt(np.max(np.einsum("ij,ij->i", ps.v[f], ps.v[f]))))
     return {"p99_all": float(np.percentile(dev, 99)), "median_all": float(np.median(dev)),
             "p99_interior": float(np.percentile(d_in, 99)),
             "median_interior": float(np.median(d_in)),
             "interior_fraction": float(inner.mean()),
             "p99_compression": float(np.percentile(np.maximum(signed, 0.0), 99)),
+            "p99_dilation_interior": float(np.percentile(dil_in, 99)),
             "mach": vmax / sim.eos.c}
 
 
@@ -348,7 +352,10 @@ class CompressibilityMonitor(Reporter):
     """
 
     FIELDS = ("t", "mach", "p99_compression", "p99_interior", "median_interior",
-              "interior_fraction", "p99_all", "median_all")
+              "interior_fraction", "p99_all", "median_all", "p99_dilation_interior")
+    #: the columns of a checkpoint that stores no field count (before the dilation);
+    #: new fields are only ever appended
+    FIELDS_UNNAMED = FIELDS[:8]
 
     def __init__(self, out_dir: Any, every_time: float = 2.5e-3, startup: float = 0.015) -> None:
         super().__init__(every_time, None)
@@ -379,18 +386,25 @@ class CompressibilityMonitor(Reporter):
         late = arr[arr[:, 0] >= self.startup * (1 - 1e-9)]
         out: dict[str, Any] = {"c_m_s": sim.eos.c, "startup_s": self.startup,
                                "samples": len(arr), "samples_after_startup": len(late)}
+        def top(col):   # NaN: a column a resumed run's earlier samples did not have
+            col = col[np.isfinite(col)]
+            return float(col.max()) if len(col) else None
         for i, k in enumerate(self.FIELDS[1:], start=1):
-            out[f"max_{k}"] = float(arr[:, i].max()) if len(arr) else None
-            out[f"max_{k}_after_startup"] = float(late[:, i].max()) if len(late) else None
+            out[f"max_{k}"] = top(arr[:, i])
+            out[f"max_{k}_after_startup"] = top(late[:, i])
         return out
 
     def state(self) -> dict[str, Any]:
         st = super().state()
         st["rows"] = [v for r in self.rows for v in r]   # flat: checkpoint attrs are flat lists
+        st["n_fields"] = len(self.FIELDS)   # new fields are appended: a count says which
         return st
 
     def restore(self, st: dict[str, Any]) -> None:
         super().restore(st)
         flat = [float(v) for v in st.get("rows", [])]
-        n = len(self.FIELDS)
-        self.rows = [flat[i:i + n] for i in range(0, len(flat) - n + 1, n)]
+        n = int(st.get("n_fields", len(self.FIELDS_UNNAMED)))
+        names = self.FIELDS[:n]
+        col = {k: names.index(k) for k in self.FIELDS if k in names}
+        self.rows = [[r[col[k]] if k in col else math.nan for k in self.FIELDS]
+                     for r in (flat[i:i + n] for i in range(0, len(flat) - n + 1, n))]

@@ -558,6 +558,16 @@ def test_compressibility_monitor_writes_its_samples(tmp_path):
     again = CompressibilityMonitor(tmp_path / "p", every_time=1e-3, startup=2e-3)
     again.restore(st)
     assert again.rows == mon.rows and again.next_time == mon.next_time
+    # a checkpoint written before the dilation column (no field count stored)
+    n_old = len(mon.FIELDS_UNNAMED)
+    old = {k: v for k, v in st.items() if k != "n_fields"}
+    old["rows"] = [v for r in mon.rows for v in r[:n_old]]
+    older = CompressibilityMonitor(tmp_path / "q", every_time=1e-3, startup=2e-3)
+    older.restore(old)
+    assert [r[:n_old] for r in older.rows] == [r[:n_old] for r in mon.rows]
+    assert all(math.isnan(r[-1]) for r in older.rows)
+    assert older.aggregate(sim)["max_mach"] == agg["max_mach"]
+    assert older.aggregate(sim)["max_p99_dilation_interior"] is None
 
 
 @pytest.mark.parametrize("phi", [0.0, 30.0, 60.0])

@@ -249,7 +249,7 @@ def _block(n, mass_factor=1.0):
     return sim
 
 
-@pytest.mark.parametrize("mass_factor", [1.0, 1.05])
+@pytest.mark.parametrize("mass_factor", [1.0, 1.05, 0.95])
 def test_compressibility_sees_compression_not_cut_supports(mass_factor):
     """A lattice cube at rest, 20^3 cells, N = 90: every particle within h of its faces has
     a cut support (summation density down to ~0.3 rho0), yet the interior sits at the
@@ -266,6 +266,9 @@ def test_compressibility_sees_compression_not_cut_supports(mass_factor):
     assert 0.02 < c["interior_fraction"] < 0.3     # a core more than h from every face
     assert c["p99_interior"] == pytest.approx(abs(mass_factor * lattice - 1), abs=1e-9)
     assert c["median_interior"] == pytest.approx(abs(mass_factor * lattice - 1), abs=1e-9)
+    # the interior's dilation (a lighter lattice reads lighter; cut supports do not count)
+    assert c["p99_dilation_interior"] == pytest.approx(max(1 - mass_factor * lattice, 0.0),
+                                                       abs=1e-9)
     assert c["mach"] == 0.0
 
 
