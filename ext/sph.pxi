@@ -25,8 +25,9 @@ cdef inline const double* sca_ptr(double[::1] a):
 
 cdef double density_row(int i, const double* x, const double* m, long long k0,
                         long long k1, const int* nb, const KernelC* kp,
-                        const BoxC* box) noexcept nogil:
-    cdef double s = 0.0, r2, h2 = kp.h * kp.h
+                        const BoxC* box, double* wout) noexcept nogil:
+    """Sum of m_j W over the row; W of each entry (0 beyond h) to wout if not NULL."""
+    cdef double s = 0.0, r2, w, h2 = kp.h * kp.h
     cdef double d[3]
     cdef long long k
     cdef int j
@@ -34,23 +35,35 @@ cdef double density_row(int i, const double* x, const double* m, long long k0,
         j = nb[k]
         r2 = pair_r2(x, i, j, box, d)
         if r2 < h2:
-            s += m[j] * kernel_w(kp, sqrt(r2))
+            w = kernel_w(kp, sqrt(r2))
+            s += m[j] * w
+        else:
+            w = 0.0
+        if wout != NULL:
+            wout[k] = w
     return s
 
 
 def summation_density(double[:, ::1] x, double[::1] m, int[::1] query,
                       long long[::1] offs, int[::1] nb, CKernel kernel, CBox box,
                       double[::1] rho, double[::1] base=None, bint include_self=True,
-                      int n_threads=1):
+                      int n_threads=1, double[::1] w_out=None):
     """rho[i] = base[q] + m_i W(0) [if include_self] + sum_j m_j W(r_ij)  (Eq 6).
 
     `base` (per row) carries a constant part, e.g. the solid-solid sum of a fixed
-    wall particle, which never changes and is computed once.
+    wall particle, which never changes and is computed once.  `w_out` (one double
+    per list entry) receives W of each entry, 0 beyond h (for `wall_velocity`).
     """
     cdef Py_ssize_t nq = query.shape[0], q
     cdef int i
     cdef double s, w0
     cdef bint has_base = base is not None
+    cdef double* wp = NULL
+    if w_out is not None:
+        if w_out.shape[0] < nb.shape[0]:
+            raise ValueError("w_out is shorter than the neighbour list")
+        if w_out.shape[0] > 0:
+            wp = &w_out[0]
     cdef const KernelC* kp = &kernel.k
     cdef const double* xp = vec_ptr(x)
     cdef const double* mp = sca_ptr(m)
@@ -59,7 +72,7 @@ def summation_density(double[:, ::1] x, double[::1] m, int[::1] query,
     with nogil:
         for q in prange(nq, num_threads=n_threads, schedule="static"):
             i = query[q]
-            s = density_row(i, xp, mp, offs[q], offs[q + 1], nbp, kp, &box.b)
+            s = density_row(i, xp, mp, offs[q], offs[q + 1], nbp, kp, &box.b, wp)
             if include_self:
                 s = s + mp[i] * w0
             if has_base:
@@ -277,14 +290,18 @@ def accelerations(double[:, ::1] x, double[:, ::1] vest, double[::1] rho, double
 
 def wall_velocity(double[:, ::1] x, double[:, ::1] vest, double[:, ::1] v,
                   int[::1] query, long long[::1] offs, int[::1] nb, CKernel kernel,
-                  CBox box, int n_threads=1):
+                  CBox box, int n_threads=1, double[::1] w=None,
+                  unsigned char[::1] moved=None):
     """Extrapolated velocity of wall particles for no-slip (Adami, Hu & Adams 2012).
 
     For each active solid row q (fluid neighbours only):
     vest[i] = 2 v[i] - sum_f vest_f W_if / sum_f W_if, with v[i] the prescribed wall
     velocity: the viscous term then sees a velocity field that vanishes (relative
     to the wall) at the fluid-solid interface rather than inside the wall.
-    Rows without fluid within h keep vest = v.
+    Rows without fluid within h keep vest = v.  Given `w` (W of each entry, from the
+    solids' density pass over the same rows) and `moved` (per particle: moved since
+    then, e.g. by a bounce-back), W is taken from `w` for the particles that have not
+    moved: the same numbers, without evaluating the kernel again.
     """
     cdef Py_ssize_t nq = query.shape[0], q
     if nq == 0:
@@ -294,24 +311,39 @@ def wall_velocity(double[:, ::1] x, double[:, ::1] vest, double[:, ::1] v,
     cdef const int* nbp = &nb[0] if nb.shape[0] > 0 else NULL
     cdef double* vep = &vest[0, 0]
     cdef const double* vp = vec_ptr(v)
+    cdef const double* wp = NULL
+    cdef const unsigned char* mv = NULL
+    if w is not None:
+        if moved is None or w.shape[0] < nb.shape[0] or moved.shape[0] < x.shape[0]:
+            raise ValueError("wall_velocity: w needs one entry per list entry and moved "
+                             "one per particle")
+        wp = &w[0] if w.shape[0] > 0 else NULL
+        mv = &moved[0]
     with nogil:
         for q in prange(nq, num_threads=n_threads, schedule="static"):
-            shepard_row(query[q], xp, vep, vp, offs[q], offs[q + 1], nbp, kp, &box.b)
+            shepard_row(query[q], xp, vep, vp, offs[q], offs[q + 1], nbp, kp, &box.b,
+                        wp, mv)
 
 
 cdef void shepard_row(int i, const double* x, double* vest, const double* v, long long k0,
                       long long k1, const int* nb, const KernelC* kp,
-                      const BoxC* box) noexcept nogil:
+                      const BoxC* box, const double* wst,
+                      const unsigned char* moved) noexcept nogil:
     cdef double sw = 0.0, sx = 0.0, sy = 0.0, sz = 0.0, w, r2, h2 = kp.h * kp.h
     cdef double d[3]
     cdef long long k
     cdef int j
     for k in range(k0, k1):
         j = nb[k]
-        r2 = pair_r2(x, i, j, box, d)
-        if r2 >= h2:
-            continue
-        w = kernel_w(kp, sqrt(r2))
+        if wst != NULL and moved[j] == 0:
+            w = wst[k]
+            if w == 0.0:        # beyond h (W > 0 inside)
+                continue
+        else:
+            r2 = pair_r2(x, i, j, box, d)
+            if r2 >= h2:
+                continue
+            w = kernel_w(kp, sqrt(r2))
         sw += w
         sx += w * vest[3 * j]
         sy += w * vest[3 * j + 1]

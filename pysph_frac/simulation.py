@@ -150,6 +150,8 @@ class Simulation:
         #: when the wall asks for them (WallBoundary.wants_phase_densities), else None
         self.phase_densities: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._phase_buf: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._solid_w: np.ndarray | None = None   # W per solid-row entry, this step
+        self._solid_w_valid = False
         self.time = 0.0
         self.step = 0
         self.dt = math.nan
@@ -265,9 +267,13 @@ class Simulation:
                 ps.rho[sl.query] = self.eos.rho0
                 ps.p[sl.query] = 0.0
             else:
+                nnz = len(sl.nbrs)
+                if self._solid_w is None or len(self._solid_w) < nnz:
+                    self._solid_w = np.empty(max(nnz, 1))
                 _core.summation_density(ps.x, ps.m, sl.query, sl.offsets, sl.nbrs, self.ckernel,
                                         self.domain.cbox, ps.rho, nl.solid_base, False,
-                                        self.n_threads)
+                                        self.n_threads, self._solid_w)
+                self._solid_w_valid = True
                 self.eos.apply(ps.rho, sl.query, ps.p, 0.0 if mode == "clamp" else -math.inf,
                                self.n_threads)
         fl = nl.fluid
@@ -307,13 +313,25 @@ class Simulation:
 
     def update_forces(self) -> None:
         """Everything between the predictor and the corrector."""
+        self._solid_w_valid = False
         self.update_density()
-        self.wall.apply(self)
         sl = self.nlist.solid
-        if len(sl.query) and self.mu > 0 and self.wall.no_slip == "extrapolated":
-            ps = self.particles
-            _core.wall_velocity(ps.x, ps.vest, ps.v, sl.query, sl.offsets, sl.nbrs,
-                                self.ckernel, self.domain.cbox, self.n_threads)
+        extrapolate = len(sl.query) and self.mu > 0 and self.wall.no_slip == "extrapolated"
+        ps = self.particles
+        # the wall velocity reuses W of the solids' density pass for every particle
+        # the wall has not moved (a bounce-back moves a few)
+        reuse = extrapolate and self._solid_w_valid
+        x_before = ps.x.copy() if reuse else None
+        self.wall.apply(self)
+        if extrapolate:
+            if reuse and ps.x.shape == x_before.shape:
+                moved = np.any(ps.x != x_before, axis=1).view(np.uint8)
+                _core.wall_velocity(ps.x, ps.vest, ps.v, sl.query, sl.offsets, sl.nbrs,
+                                    self.ckernel, self.domain.cbox, self.n_threads,
+                                    self._solid_w, moved)
+            else:
+                _core.wall_velocity(ps.x, ps.vest, ps.v, sl.query, sl.offsets, sl.nbrs,
+                                    self.ckernel, self.domain.cbox, self.n_threads)
         self.update_accelerations()
 
     def advance(self) -> None:

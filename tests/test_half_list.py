@@ -182,3 +182,27 @@ def test_density_pass_gives_the_walls_phase_densities():
     sim.wall.normal = "fluid"
     sim.update_density()
     assert sim.phase_densities is None
+
+
+def test_wall_velocity_reusing_the_density_pass_kernel_is_exact():
+    """The no-slip extrapolation takes W from the solids' density pass for the particles
+    the bounce-back has not moved: the run is bitwise the one that evaluates W again."""
+    class Recompute(pf.Simulation):
+        def update_density(self):
+            super().update_density()
+            self._solid_w_valid = False          # forces the kernel to be evaluated again
+
+    runs = []
+    for cls in (pf.Simulation, Recompute):
+        sim = _column(8, solid_layers=4, v_sigma=0.6)
+        sim.__class__ = cls
+        sim.wall = pf.ProximityRatioWall()
+        p = sim.particles
+        low = (p.phase == pf.FLUID) & (p.x[:, 2] < 4.6 * DX)
+        p.x[low, 2] -= 0.4 * DX                  # into the wall: the first steps bounce
+        sim.run(n_steps=40)
+        runs.append(sim)
+    a, b = runs
+    assert a.wall.n_bounced > 0 and a.wall.n_bounced == b.wall.n_bounced
+    for name in ("x", "v", "vest", "a", "rho"):
+        assert np.array_equal(getattr(a.particles, name), getattr(b.particles, name)), name
