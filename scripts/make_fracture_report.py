@@ -5,7 +5,7 @@ Usage::
 
     python scripts/make_fracture_report.py SWEEP_DIR [--out DIR] [--include-partial]
                                            [--no-fingers] [--fingers-min-depth M]
-                                           [--fingers-max-depth F]
+                                           [--fingers-max-depth F] [--export-tips DIR]
 
 SWEEP_DIR is the folder written by ``pysph-frac sweep`` (it holds ``sweep.json`` and one
 folder per case). The script
@@ -16,7 +16,8 @@ folder per case). The script
    section against time), ``fig3_mean_velocity.png``, ``fig4_velocity_std.png``,
    ``fig7_vstar.png`` and, if the cases have checkpoints (h5py), ``fig8_tip_length.png`` with
    ``fingertips.csv`` (fingertips of each case's last checkpoint,
-   :func:`pysph_frac.analysis.fingers.fingertips`);
+   :func:`pysph_frac.analysis.fingers.fingertips`; a case kept without checkpoints uses
+   the ``fingertips.csv`` in its folder, which ``--export-tips DIR`` writes);
 3. writes ``fracture_report.md``: the tables and the figures, with links relative to DIR.
 
 Figure numbers follow Shigorina et al. (2019): Fig 3 v̄(Q), Fig 4 σ_v(Q), Fig 7 v*(q),
@@ -93,6 +94,10 @@ def case_fingertips(case_dir: Path, min_depth: float, max_depth_fraction: float 
 
     ck = latest_checkpoint(case_dir)
     meta_p = case_dir / FRONT_META
+    if ck is None and (case_dir / TIPS_NAME).exists():
+        return [r for r in read_fingertips(case_dir / TIPS_NAME)
+                if r["front_depth"] >= min_depth
+                and r["front_depth"] <= max_depth_fraction * r["length_fracture_m"]]
     if ck is None or not meta_p.exists():
         return []
     meta = json.loads(meta_p.read_text(encoding="utf-8"))
@@ -121,9 +126,38 @@ def case_fingertips(case_dir: Path, min_depth: float, max_depth_fraction: float 
         d = f.as_dict()
         d.update(time_s=float(st["attrs"]["time"]), K_s=ks,
                  v_hat=float(scaled_velocity(f.velocity, ks, phi)),
-                 L_cos_phi=f.length * math.cos(phi))
+                 L_cos_phi=f.length * math.cos(phi), length_fracture_m=length)
         out.append(d)
     return out
+
+
+#: a case's fingertips, kept beside its front record when its checkpoints are not
+TIPS_NAME = "fingertips.csv"
+
+
+def write_fingertips(rows: list[dict[str, Any]], path: Path) -> None:
+    """Fingertip rows (:func:`case_fingertips`) as CSV, atomically."""
+    from pysph_frac.io.atomic import atomic_write
+
+    cols = list(rows[0]) if rows else ["front_depth"]
+    with atomic_write(path, "w") as f:
+        w = csv.DictWriter(f, fieldnames=cols, lineterminator="\n")
+        w.writeheader()
+        w.writerows(rows)
+
+
+def read_fingertips(path: Path) -> list[dict[str, Any]]:
+    """Rows written by :func:`write_fingertips`, with numbers and booleans restored."""
+    def value(v: str) -> Any:
+        if v in ("True", "False"):
+            return v == "True"
+        try:
+            return float(v)
+        except ValueError:
+            return v
+
+    with open(path, encoding="utf-8", newline="") as f:
+        return [{k: value(v) for k, v in row.items()} for row in csv.DictReader(f)]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -138,6 +172,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--fingers-max-depth", type=float, default=0.9, metavar="F",
                     help="ignore fingertips deeper than F x the fracture length, where the "
                          "outlet truncates them (default 0.9)")
+    ap.add_argument("--export-tips", metavar="DIR",
+                    help="write each case's fingertips (every depth) to "
+                         "DIR/<case>/fingertips.csv, for cases kept without checkpoints")
     args = ap.parse_args(argv)
 
     sd = Path(args.sweep_dir)
@@ -149,6 +186,16 @@ def main(argv: list[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     sw = load_manifest(sd)
     results = collect_results(sw, sd, include_partial=args.include_partial)
+    if args.export_tips:
+        for r in results:
+            from pysph_frac.io.checkpoint import latest_checkpoint
+
+            if latest_checkpoint(sd / r.case.name) is None:
+                continue
+            dest = Path(args.export_tips) / r.case.name
+            dest.mkdir(parents=True, exist_ok=True)
+            write_fingertips(case_fingertips(sd / r.case.name, 0.0, math.inf),
+                             dest / TIPS_NAME)
     if not results:
         print(f"{sd}: no finished case (done.json) yet; nothing to report "
               "(--include-partial uses unfinished ones)", file=sys.stderr)

@@ -502,3 +502,24 @@ def test_a_parallel_case_is_done_when_it_ends(tmp_path):
     long_done = out / "Q=2e-06_roughness=smooth" / DONE
     short_done = out / "Q=3e-06_roughness=smooth" / DONE
     assert short_done.stat().st_mtime < long_done.stat().st_mtime
+
+
+def test_report_reads_stored_fingertips_of_a_case_without_checkpoints(tmp_path):
+    """A case kept without checkpoints (docs/data) carries its fingertips as CSV; the
+    report reads them back with their types and applies the depth limits."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(
+        "make_fracture_report", REPO / "scripts" / "make_fracture_report.py")
+    report = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(report)
+    rows = [{"front_depth": 0.004, "necked": True, "v_hat": 0.3, "L_cos_phi": 0.002,
+             "length_fracture_m": 0.024},
+            {"front_depth": 0.012, "necked": False, "v_hat": 0.5, "L_cos_phi": 0.001,
+             "length_fracture_m": 0.024},
+            {"front_depth": 0.023, "necked": True, "v_hat": 0.2, "L_cos_phi": 0.003,
+             "length_fracture_m": 0.024}]
+    report.write_fingertips(rows, tmp_path / report.TIPS_NAME)
+    assert report.read_fingertips(tmp_path / report.TIPS_NAME) == rows
+    got = report.case_fingertips(tmp_path, 0.005, 0.9)      # 5 mm to 0.9 L
+    assert got == rows[1:2]
