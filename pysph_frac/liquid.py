@@ -41,6 +41,7 @@ from .kernels import Kernel, WendlandC2, support_from_n
 from .particles import FLUID, SOLID, ParticleSet
 from .reporters import Reporter
 from .simulation import Simulation
+from .surface import SURFACE_THRESHOLD, surface_flags
 from .walls import ProximityRatioWall, WallBoundary
 
 
@@ -277,7 +278,7 @@ def lattice_shear_strength(force: InteractionForce, h: float, spacing: float,
     return {"tau_max": float(np.max(np.abs(tau))), "gamma_range": float(gam.max() - gam.min())}
 
 
-def compressibility(sim: Simulation, surface: float = 0.8) -> dict[str, float]:
+def compressibility(sim: Simulation, surface: float = SURFACE_THRESHOLD) -> dict[str, float]:
     """How weakly compressible the fluid of ``sim`` is now.
 
     Returned: the median and 99th percentile of |ρ/ρ0 − 1| over all free fluid
@@ -292,10 +293,11 @@ def compressibility(sim: Simulation, surface: float = 0.8) -> dict[str, float]:
     (its support is cut), by up to 50 %, whatever the compressibility, and no
     single-particle sum tells a cut support from an expanded one.  The interior is
     therefore geometric: a particle is at a free surface when it has fewer than
-    ``surface`` × (the lattice count) neighbours within h, fluid and solid together,
-    and interior when no surface particle lies within h of it.  Particles held by an
-    inlet (its kinematic zone) and those past an outlet plane (its buffer) are
-    boundary particles, not free fluid, and are left out of every statistic.
+    ``surface`` × (the lattice count) neighbours within h, fluid and solid together
+    (:mod:`pysph_frac.surface`), and interior when no surface particle lies within h
+    of it.  Particles held by an inlet (its kinematic zone) and those past an outlet
+    plane (its buffer) are boundary particles, not free fluid, and are left out of every
+    statistic.
     """
     ps, fl = sim.particles, sim.nlist.fluid
     held = np.zeros(len(ps), dtype=bool)
@@ -311,19 +313,10 @@ def compressibility(sim: Simulation, surface: float = 0.8) -> dict[str, float]:
              "p99_dilation_interior": 0.0, "mach": 0.0}
     if len(f) == 0:
         return empty
-    h = sim.kernel.h
-    box = sim.domain.cbox
-    count = _core.count_within(ps.x, fl.query, fl.offsets, fl.nbrs, box, h, None,
-                               sim.n_threads)
-    n = int(math.ceil(h / sim.dx))
-    g = np.arange(-n, n + 1) * sim.dx
-    lattice = int(np.sum(g[:, None, None] ** 2 + g[None, :, None] ** 2 + g[None, None, :] ** 2
-                         < h * h)) - 1
-    at_surface = np.zeros(len(ps), dtype=bool)
-    at_surface[fl.query] = count < surface * lattice
+    at_surface = surface_flags(sim, surface)
     # interior: no surface particle (itself included) within h
-    touched = _core.count_within(ps.x, fl.query, fl.offsets, fl.nbrs, box, h,
-                                 at_surface.view(np.uint8), sim.n_threads) > 0
+    touched = _core.count_within(ps.x, fl.query, fl.offsets, fl.nbrs, sim.domain.cbox,
+                                 sim.kernel.h, at_surface.view(np.uint8), sim.n_threads) > 0
     inner_row = ~touched & ~at_surface[fl.query]
     signed = ps.rho[f] / sim.eos.rho0 - 1.0
     dev = np.abs(signed)

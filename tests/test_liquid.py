@@ -18,7 +18,13 @@ from scipy.special import beta
 import pysph_frac as pf
 from pysph_frac import calibration as cal
 from pysph_frac.kernels import support_from_n
-from pysph_frac.liquid import film_flux, lattice_shear_strength, shear_wave, yield_stress
+from pysph_frac.liquid import (
+    film_flux,
+    lattice_pressure,
+    lattice_shear_strength,
+    shear_wave,
+    yield_stress,
+)
 
 LIQ = cal.WATER_GLASS
 LIQ_COARSE = cal.WATER_GLASS_COARSE
@@ -52,6 +58,41 @@ def test_liquid_example_scene_uses_the_preset():
     # which with the tension-free EOS needs no recalibration (sigma: 7 % from 2.5 to 5 m/s)
     assert LIQ_COARSE["c"] == 5.0 and c["eos"]["c"] == 10.0
     assert c["kernel"]["h"] == pytest.approx(support_from_n(LIQ_COARSE["dx"], 90.0))
+
+
+@pytest.mark.parametrize("c", [5.0, 14.0])
+def test_tension_free_liquid_has_no_tensile_strength_below_rho0(c):
+    """The static mechanical pressure (EOS plus the pair force's virial) of a periodic
+    lattice of calibrated water (dx = 0.4 mm): with the tension-free EOS it stops falling
+    at rho0, at about -7 sigma/h (the cohesive virial: the liquid's tensile strength),
+    and rises again as the lattice is stretched further (dP/drho < 0: a stretched bulk
+    separates into liquid and voids).  With the EOS tension it keeps falling, by the
+    Tait tension of the stretch."""
+    f = _force(LIQ_COARSE)
+    dx = LIQ_COARSE["dx"]
+    h = support_from_n(dx, 90.0)
+    kw = dict(dx=dx, c=c, n_neighbours=90.0)
+    rhos = [1.0, 0.99, 0.97, 0.95]
+    p_none = [lattice_pressure(f, dx * r ** (-1 / 3), tension="none", **kw) for r in rhos]
+    p_full = [lattice_pressure(f, dx * r ** (-1 / 3), tension="full", **kw) for r in rhos]
+    strength = -min(p_none)
+    assert 0.5 * 7 * LIQ_COARSE["sigma"] / h < strength < 1.5 * 7 * LIQ_COARSE["sigma"] / h
+    assert p_none[1] < p_none[2] < p_none[3]            # negative compressibility
+    assert all(np.diff(p_full) < 0)                      # stiffens as it is stretched
+    # the same pair part, plus the Tait tension of a 5 % stretch (-1.1 kPa at c = 5 m/s)
+    assert p_full[-1] - p_none[-1] < 0.9 * pf.Tait(rho0=1000.0, c=c).pressure(950.0)
+
+
+def test_lattice_count():
+    from pysph_frac import surface
+
+    assert surface.lattice_count(1.5, 1.0) == 6 + 12     # faces and edges, not corners
+    h, dx = support_from_n(4e-4, 90.0), 4e-4
+    q = h / dx
+    n = int(q) + 1
+    direct = sum(1 for i in range(-n, n + 1) for j in range(-n, n + 1) for k in range(-n, n + 1)
+                 if 0 < i * i + j * j + k * k < q * q)
+    assert surface.lattice_count(h, dx) == direct == 388
 
 
 def test_smooth_force_shape_and_mean_field():
