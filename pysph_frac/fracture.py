@@ -140,15 +140,15 @@ def make_inlet_outlet(spec: FractureSpec, field: HeightField, Q: float, dx: floa
                       piston: float | None = None, mode: str = "push",
                       outlet_slack: float = 0.0, feed: str = "layers",
                       prefill: bool = True, parcel: int = 4, hold: float = 0.0,
-                      relax: bool = False, outlet_buffer: float = 0.0
-                      ) -> tuple[ConstantFluxInlet, Outlet]:
+                      relax: bool = False, outlet_buffer: float = 0.0,
+                      fill_gaps: bool = False) -> tuple[ConstantFluxInlet, Outlet]:
     """Inlet at the top of the buffer and the outlet at z = -L.
 
     ``piston`` [m]: length of the kinematic zone below the insertion plane (None:
     the whole buffer, down to the fracture top z = 0; 0: particles are free as soon
     as the next layer is inserted, one dx below).  ``outlet_slack`` and
     ``outlet_buffer`` [m]: see :class:`pysph_frac.sources.Outlet`.  ``feed``,
-    ``prefill``, ``parcel``, ``hold``, ``relax``: see
+    ``prefill``, ``parcel``, ``hold``, ``relax``, ``fill_gaps``: see
     :class:`pysph_frac.sources.ConstantFluxInlet`.
     """
     cells = inlet_cells(field, spec, dx, 0.0)
@@ -157,7 +157,7 @@ def make_inlet_outlet(spec: FractureSpec, field: HeightField, Q: float, dx: floa
     inlet = ConstantFluxInlet(Q, cells, (0, 1), 2, top=top, release=release, dx=dx,
                               mass=mass, flow_sign=-1, rho0=rho0, jitter=jitter, seed=seed,
                               mode=mode, feed=feed, prefill=prefill, parcel=parcel,
-                              hold=hold, relax=relax)
+                              hold=hold, relax=relax, fill_gaps=fill_gaps)
     return inlet, Outlet(2, -spec.length, flow_sign=-1, slack=outlet_slack,
                          buffer=outlet_buffer)
 

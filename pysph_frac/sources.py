@@ -62,6 +62,14 @@ class ConstantFluxInlet:
         a kernel size is a drop (slug) bridging both walls, the way a dripping line
         source feeds a fracture.
     parcel : edge of a parcel in lattice cells (``feed = "parcels"`` only), >= 1.
+    fill_gaps : ``feed = "parcels"``: when no whole parcel fits any more and a parcel's
+        volume is owed, fill every free run of columns narrower than a parcel with a
+        block of its width (``parcel`` layers deep, unrelaxed: it lies between fluid).
+        Parcels dropped at random places cover only about three quarters of a line
+        (random sequential packing), so a flux that fills the inlet would otherwise
+        enter with gaps of 1 to ``parcel`` - 1 columns, voids smaller than the kernel
+        support that a tension-free liquid keeps (docs/liquid.md).  At a low flux the
+        inlet is never full and nothing changes.
     relax : insert relaxed parcels (``feed = "parcels"``; default False here, True in
         scenes).  A lattice block has a cut support on every face, so the EOS puts its
         surface under a tension of order rho0 c^2/gamma and the released block snaps
@@ -98,7 +106,7 @@ class ConstantFluxInlet:
                  flow_sign: int = -1, rho0: float = 1000.0, jitter: float = 0.1,
                  seed: int = 0, mode: str = "push", feed: str = "layers",
                  prefill: bool = True, parcel: int = 4, hold: float = 0.0,
-                 relax: bool = False) -> None:
+                 relax: bool = False, fill_gaps: bool = False) -> None:
         if not Q > 0:
             raise ValueError(f"injection.Q: must be > 0 m^3/s, got {Q}")
         self.Q = float(Q)
@@ -129,6 +137,7 @@ class ConstantFluxInlet:
             raise ValueError(f"injection.hold: must be a finite depth >= 0 m, got {hold}")
         self.hold = float(hold)
         self.relax = bool(relax)
+        self.fill_gaps = bool(fill_gaps)
         self._shift: np.ndarray | None = None   # (parcel, aperture cells, parcel, 3) [m]
         # columns: the cells grouped by their coordinate along the first cross axis,
         # in increasing order (periodic neighbours wrap around)
@@ -149,6 +158,7 @@ class ConstantFluxInlet:
             if self.parcel <= self.n_columns else 0
         self.n_layers = 0          # layers inserted so far (beyond the initial piston)
         self.n_inserted = 0        # particles inserted so far by the "random"/"parcels" feed
+        self.n_gap_filled = 0      # of those, inserted to fill gaps (``fill_gaps``)
 
     @property
     def velocity(self) -> np.ndarray:
@@ -326,9 +336,46 @@ class ConstantFluxInlet:
             self.n_inserted += size
             owed -= size * self.dx**3
             free[cells] = False
+        if self.fill_gaps and owed >= self._min_parcel * self.dx**3 * (1 - 1e-9):
+            placed += self._fill_gaps(free, owed)
         if placed:
             sim.particles.add(np.concatenate(placed), self.mass, FLUID, v, self.rho0)
             sim.particles_changed()
+
+    def _fill_gaps(self, free: np.ndarray, owed: float) -> list[np.ndarray]:
+        """Blocks filling the free runs of columns (each narrower than a parcel, since no
+        parcel fits), in column order, while the volume owed lasts."""
+        n, ax = self.parcel, list(self.cross_axes)
+        col_free = np.bincount(self._col_of, weights=~free, minlength=self.n_columns) == 0
+        if col_free.all() or not col_free.any():
+            return []
+        # runs of free columns, on the periodic line, starting after a blocked column
+        first = int(np.flatnonzero(~col_free)[0])
+        order = (first + 1 + np.arange(self.n_columns)) % self.n_columns
+        runs: list[list[int]] = [[]]
+        for c in order:
+            if col_free[c]:
+                runs[-1].append(int(c))
+            elif runs[-1]:
+                runs.append([])
+        placed = []
+        for run in runs:
+            if not run:
+                continue
+            cells = np.flatnonzero(np.isin(self._col_of, run))
+            size = n * len(cells)
+            if owed < size * self.dx**3 * (1 - 1e-9):
+                break
+            x = np.empty((size, 3))
+            x[:, ax[0]] = np.tile(self.cells[cells, 0], n)
+            x[:, ax[1]] = np.tile(self.cells[cells, 1], n)
+            x[:, self.flow_axis] = self.top + self.flow_sign * self.dx * np.repeat(
+                np.arange(n), len(cells))
+            placed.append(x)
+            self.n_inserted += size
+            self.n_gap_filled += size
+            owed -= size * self.dx**3
+        return placed
 
     def _parcel_shift(self, sim: Any, cells: np.ndarray, start: int) -> np.ndarray | None:
         """Displacements [m] of the parcel's particles (ordered as inserted) from their
@@ -339,7 +386,7 @@ class ConstantFluxInlet:
         nb = int(counts[counts > 0].min())
         if np.any(counts[counts > 0] != nb):
             return None
-        if self._shift is None or self._shift.shape[1] != nb:
+        if self._shift is None or self._shift.shape[2] != nb:   # (layer, column, cell, 3)
             self._shift = relaxed_parcel_shift(sim, self.parcel, nb, self.dx, self.mass,
                                                self.cross_axes, self.flow_axis,
                                                self.flow_sign)
@@ -352,11 +399,13 @@ class ConstantFluxInlet:
         return self._shift[layer, np.tile(col, self.parcel), np.tile(yrank, self.parcel)]
 
     def state(self) -> dict[str, Any]:
-        return {"n_layers": self.n_layers, "n_inserted": self.n_inserted}
+        return {"n_layers": self.n_layers, "n_inserted": self.n_inserted,
+                "n_gap_filled": self.n_gap_filled}
 
     def restore(self, st: dict[str, Any]) -> None:
         self.n_layers = int(st.get("n_layers", self.n_layers))
         self.n_inserted = int(st.get("n_inserted", self.n_inserted))
+        self.n_gap_filled = int(st.get("n_gap_filled", self.n_gap_filled))
 
 
 def relaxed_parcel_shift(sim: Any, n: int, nb: int, dx: float, mass: float,

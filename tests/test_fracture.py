@@ -29,7 +29,7 @@ def test_paper_critical_flux():
 
 
 def _tiny(Q=4e-6, rough=False, t_end=4e-3, mode="push", feed="layers", prefill=True,
-          parcel=3, relax=False):
+          parcel=3, relax=False, fill_gaps=True):
     d = {
         "run": {"name": "tiny", "t_end": t_end},
         "output": {"vtu_every": 0.0},
@@ -38,7 +38,7 @@ def _tiny(Q=4e-6, rough=False, t_end=4e-3, mode="push", feed="layers", prefill=T
                      "roughness": "self_affine" if rough else "smooth",
                      "rough_D": 4e-3 if rough else 0.0},
         "injection": {"Q": Q, "mode": mode, "feed": feed, "prefill": prefill,
-                      "parcel": parcel, "relax_parcels": relax},
+                      "parcel": parcel, "relax_parcels": relax, "fill_gaps": fill_gaps},
         # the paper's settings (Eq 11, its Tait EOS with tension), as in examples/paper/
         "eos": {"c": 2.5, "tension": "full"},
         "force": {"model": "shigorina2019", "s_ff": 2.73e-5, "s_sf": 1.885e-5},
@@ -164,6 +164,69 @@ def test_parcel_feed_blocks_spacing_and_restart():
     assert np.array_equal(sim.particles.x, again.particles.x)
     assert inlet.n_inserted == next(s for s in again.sources
                                     if type(s).__name__ == "ConstantFluxInlet").n_inserted
+
+
+def test_parcel_feed_fills_the_gaps_of_a_full_inlet():
+    """At a flux that fills the inlet (q = 1 m/s), parcels dropped at random places leave
+    runs of free columns narrower than a parcel: voids in the inflow.  With fill_gaps
+    every insertion that fills gaps leaves no free column in the insertion zone; the
+    injected mass stays rho0 Q t within one parcel, no particle goes in within 0.7 dx of
+    another, and a low flux never fills the inlet, so nothing is filled there."""
+    from scipy.spatial import cKDTree
+
+    dx, n = 4e-4, 4
+    Q = 1.0 * 2e-3 * 4.8e-3                      # q = 1 m/s over b d
+    for fill in (False, True):
+        sc = _tiny(Q=Q, t_end=3e-3, feed="parcels", prefill=False, parcel=n, fill_gaps=fill)
+        sim = sc.make_simulation(threads=1)
+        sim.attach()
+        inlet = next(s for s in sim.sources if type(s).__name__ == "ConstantFluxInlet")
+        box = np.where(sim.domain.periodic, sim.domain.length, 1e3)
+        fills = 0
+        while sim.time < 3e-3:
+            id_before = int(sim.particles.id.max()) if len(sim.particles) else -1
+            filled_before = inlet.n_gap_filled
+            sim.run(n_steps=1)
+            ps = sim.particles
+            fl = np.flatnonzero(ps.phase == FLUID)
+            new, old = fl[ps.id[fl] > id_before], fl[ps.id[fl] <= id_before]
+            if len(new) and len(old):
+                tree = cKDTree(np.mod(ps.x[old] - sim.domain.lo, box), boxsize=box)
+                assert tree.query(np.mod(ps.x[new] - sim.domain.lo, box))[0].min() > 0.7 * dx
+            if fill:
+                assert Q * sim.time - inlet.n_inserted * dx**3 < n * n * 5 * dx**3 * (1 + 1e-9)
+            if inlet.n_gap_filled > filled_before:
+                fills += 1
+                free = inlet._free_cells(sim, n).all(axis=0)
+                col_free = np.bincount(inlet._col_of, weights=~free,
+                                       minlength=inlet.n_columns) == 0
+                assert not col_free.any()
+        assert (fills > 0) == fill and (inlet.n_gap_filled > 0) == fill
+    low = _tiny(Q=4e-6, t_end=3e-3, feed="parcels", prefill=False, parcel=3)
+    sim = low.make_simulation(threads=1)
+    sim.run(t_end=3e-3)
+    assert next(s for s in sim.sources if type(s).__name__ == "ConstantFluxInlet"
+                ).n_gap_filled == 0
+
+
+def test_parcel_relaxation_runs_once(monkeypatch):
+    """The relaxed displacement field is computed at the first insertion and reused for
+    every parcel of the same shape (it is one small simulation of 10 ms)."""
+    import pysph_frac.sources as src
+
+    calls = []
+    real = src.relaxed_parcel_shift
+
+    def counting(*a, **kw):
+        calls.append(1)
+        return real(*a, **kw)
+
+    monkeypatch.setattr(src, "relaxed_parcel_shift", counting)
+    sim = _tiny(Q=2e-5, t_end=2e-3, feed="parcels", prefill=False, parcel=3,
+                relax=True).make_simulation(threads=1)
+    sim.run(t_end=2e-3)
+    inlet = next(s for s in sim.sources if type(s).__name__ == "ConstantFluxInlet")
+    assert inlet.n_inserted >= 3 * 45 and len(calls) == 1
 
 
 @pytest.mark.parametrize("rough", [False, True])

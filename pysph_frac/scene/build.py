@@ -495,7 +495,8 @@ def _fracture(cfg: dict[str, Any], dx: float, h: float, errors: list[str]
                                               inj["feed"], inj["prefill"], inj["parcel"],
                                               (h if inj["feed"] == "layers" else 0.0)
                                               if inj["hold"] is None else inj["hold"],
-                                              inj["relax_parcels"], outlet_buffer)
+                                              inj["relax_parcels"], outlet_buffer,
+                                              inj["fill_gaps"])
         except ValueError as exc:
             errors.append(str(exc) if str(exc).startswith("injection") else f"injection: {exc}")
             return None

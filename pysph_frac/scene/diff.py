@@ -45,7 +45,8 @@ RESUME_FREE = ("run.", "output.dir", "health.")
 #: keys added to the schema with a default that is not what the code did before they
 #: existed: (section, key, the earlier behaviour).  A stored scene without such a key was
 #: made with the earlier behaviour, not with the new default.
-EARLIER_BEHAVIOUR = (("eos", "tension", "full"), ("fracture", "tail", 0.0))
+EARLIER_BEHAVIOUR = (("eos", "tension", "full"), ("fracture", "tail", 0.0),
+                     ("injection", "fill_gaps", False))
 
 
 def _with_earlier_behaviour(doc: dict[str, Any]) -> dict[str, Any]:
@@ -65,7 +66,8 @@ def scene_differences(old_toml: str, new_toml: str) -> list[str]:
     it was written, at its default, is not a difference, except where the default is
     not what the code did before (:data:`EARLIER_BEHAVIOUR`: a scene stored without
     ``eos.tension`` was run with the full EOS tension, one without ``fracture.tail``
-    with walls that end at the outlet plane).
+    with walls that end at the outlet plane, one without ``injection.fill_gaps`` with an
+    inlet that left the gaps between its parcels).
     """
     try:
         stored = _with_earlier_behaviour(tomllib.loads(old_toml))
