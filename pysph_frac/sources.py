@@ -322,11 +322,7 @@ class ConstantFluxInlet:
             size = n * len(cells)
             if owed < size * self.dx**3 * (1 - 1e-9):
                 break
-            x = np.empty((size, 3))
-            x[:, ax[0]] = np.tile(self.cells[cells, 0], n)
-            x[:, ax[1]] = np.tile(self.cells[cells, 1], n)
-            x[:, self.flow_axis] = self.top + self.flow_sign * self.dx * np.repeat(
-                np.arange(n), len(cells))
+            x = self._block(cells)
             shift = self._parcel_shift(sim, cells, start_col)
             if shift is not None:
                 x += shift        # relaxed: the random places are the seed noise
@@ -342,10 +338,20 @@ class ConstantFluxInlet:
             sim.particles.add(np.concatenate(placed), self.mass, FLUID, v, self.rho0)
             sim.particles_changed()
 
+    def _block(self, cells: np.ndarray) -> np.ndarray:
+        """Lattice places of ``parcel`` layers over ``cells``, from the insertion plane."""
+        n, ax = self.parcel, list(self.cross_axes)
+        x = np.empty((n * len(cells), 3))
+        x[:, ax[0]] = np.tile(self.cells[cells, 0], n)
+        x[:, ax[1]] = np.tile(self.cells[cells, 1], n)
+        x[:, self.flow_axis] = self.top + self.flow_sign * self.dx * np.repeat(
+            np.arange(n), len(cells))
+        return x
+
     def _fill_gaps(self, free: np.ndarray, owed: float) -> list[np.ndarray]:
         """Blocks filling the free runs of columns (each narrower than a parcel, since no
         parcel fits), in column order, while the volume owed lasts."""
-        n, ax = self.parcel, list(self.cross_axes)
+        n = self.parcel
         col_free = np.bincount(self._col_of, weights=~free, minlength=self.n_columns) == 0
         if col_free.all() or not col_free.any():
             return []
@@ -366,11 +372,7 @@ class ConstantFluxInlet:
             size = n * len(cells)
             if owed < size * self.dx**3 * (1 - 1e-9):
                 break
-            x = np.empty((size, 3))
-            x[:, ax[0]] = np.tile(self.cells[cells, 0], n)
-            x[:, ax[1]] = np.tile(self.cells[cells, 1], n)
-            x[:, self.flow_axis] = self.top + self.flow_sign * self.dx * np.repeat(
-                np.arange(n), len(cells))
+            x = self._block(cells)
             placed.append(x)
             self.n_inserted += size
             self.n_gap_filled += size
