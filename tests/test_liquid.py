@@ -345,7 +345,7 @@ def test_default_scene_is_weakly_compressible(tmp_path):
 @pytest.mark.slow
 def test_reduced_fracture_liquid_is_weakly_compressible(tmp_path):
     """examples/reduced_fracture_liquid.toml as it is (Q = 1e-5 m^3/s, c = 10 m/s, to
-    0.065 s; 10-15 min on one core): the rivulets' p99 compression after the start-up at
+    0.065 s; about 6 min on one core): the rivulets' p99 compression after the start-up at
     most 3 % and v_max/c at most 0.3 (measured: 2.3 %, 0.11; at 7 m/s 3.3 %)."""
     from pathlib import Path
 
