@@ -728,3 +728,22 @@ def test_saturated_slug_moves_at_K_s_cos_phi():
     assert u0 == pytest.approx(k0, rel=0.08)          # measured 1.047 K_s
     assert u60 / u0 == pytest.approx(0.5, rel=3e-3)
     assert k60 / k0 == pytest.approx(0.5, rel=1e-12)
+
+
+def test_a_stored_scene_without_fill_gaps_ran_without_it():
+    """A scene stored before injection.fill_gaps existed was run with the gaps left, so it
+    differs from the default (a resume or a finished sweep case is refused) and matches
+    fill_gaps = false."""
+    import tomli_w
+    import tomllib
+
+    from pysph_frac.scene import scene_differences
+
+    on = _tiny(feed="parcels", prefill=False)
+    raw = tomllib.loads(on.resolved_toml())
+    del raw["injection"]["fill_gaps"]
+    stored = tomli_w.dumps(raw)
+    diff = scene_differences(stored, on.resolved_toml())
+    assert len(diff) == 1 and diff[0].startswith("injection.fill_gaps:")
+    off = _tiny(feed="parcels", prefill=False, fill_gaps=False)
+    assert scene_differences(stored, off.resolved_toml()) == []
