@@ -62,14 +62,15 @@ class ConstantFluxInlet:
         a kernel size is a drop (slug) bridging both walls, the way a dripping line
         source feeds a fracture.
     parcel : edge of a parcel in lattice cells (``feed = "parcels"`` only), >= 1.
-    fill_gaps : ``feed = "parcels"``: when no whole parcel fits any more and a parcel's
-        volume is owed, fill every free run of columns narrower than a parcel with a
-        block of its width (``parcel`` layers deep, unrelaxed: it lies between fluid).
+    fill_gaps : ``feed = "parcels"``: when a parcel's volume is still owed after the
+        due parcels are placed (no whole parcel fits, or, on rough walls, the one drawn
+        holds more cells than is owed), fill every free run of columns narrower than a
+        parcel with a block of its width (``parcel`` layers deep, unrelaxed: it lies between fluid).
         Parcels dropped at random places cover only about three quarters of a line
         (random sequential packing), so a flux that fills the inlet would otherwise
         enter with gaps of 1 to ``parcel`` - 1 columns, voids smaller than the kernel
-        support that a tension-free liquid keeps (docs/liquid.md).  At a low flux the
-        inlet is never full and nothing changes.
+        support that a tension-free liquid keeps (docs/liquid.md).  On smooth walls a
+        low flux never fills the inlet, and nothing changes (measured at 1e-5 m^3/s).
     relax : insert relaxed parcels (``feed = "parcels"``; default False here, True in
         scenes).  A lattice block has a cut support on every face, so the EOS puts its
         surface under a tension of order rho0 c^2/gamma and the released block snaps

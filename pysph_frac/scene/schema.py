@@ -194,9 +194,10 @@ _INJECTION = (
           "parcels and particles fall free)", default=None, low=0.0, allow_none=True),
     Param("relax_parcels", "", "insert parcels relaxed once between flat walls (true) or as "
           "lattice blocks, which snap when released (false)", default=True, kind="bool"),
-    Param("fill_gaps", "", "feed = 'parcels': when no whole parcel fits and one is owed, fill "
-          "the free runs of columns narrower than a parcel (a flux that fills the inlet then "
-          "enters without voids; a low flux never fills it)", default=True, kind="bool"),
+    Param("fill_gaps", "", "feed = 'parcels': when a parcel is still owed after the due ones "
+          "are placed (the inlet is full, or on rough walls the parcel drawn is larger than "
+          "what is owed), fill the free runs of columns narrower than a parcel (a flux that "
+          "fills the inlet then enters without voids)", default=True, kind="bool"),
     Param("outlet_slack", "m", "particles past the outlet plane are removed at the next "
           "neighbour-list rebuild, or at once when one is this far past it (0: always at "
           "once); None: h", default=None, low=0.0, allow_none=True),
