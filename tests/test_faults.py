@@ -69,8 +69,9 @@ def _wait_for_steps(out: Path, proc: subprocess.Popen, timeout: float = 60.0) ->
 
 
 def test_ctrl_c_checkpoint_resumes_bitwise(tmp_path):
-    steps = 3000
-    scene, out = _scene(tmp_path, "a", steps)
+    """Ctrl-C at whatever step the run has reached, then a resume 200 steps further
+    (run.steps may change on a resume) equals a run to that step from the start."""
+    scene, out = _scene(tmp_path, "a", 10**6)
     proc = _cli("run", str(scene))
     _wait_for_steps(out, proc)
     proc.send_signal(signal.SIGINT)
@@ -78,18 +79,20 @@ def test_ctrl_c_checkpoint_resumes_bitwise(tmp_path):
     assert proc.returncode == 130, err
     assert "interrupted at step" in err
     ck = latest_checkpoint(out)
-    stopped = load_checkpoint(ck)["attrs"]["step"]
-    assert 0 < stopped < steps
+    stopped = int(load_checkpoint(ck)["attrs"]["step"])
+    assert stopped > 0
+    target = stopped + 200
+    scene, _ = _scene(tmp_path, "a", target)
     res = _cli("run", str(scene), "--resume")
     _, err = res.communicate(timeout=300)
     assert res.returncode == 0, err
-    ref_scene, ref_out = _scene(tmp_path, "b", steps)
+    ref_scene, ref_out = _scene(tmp_path, "b", target)
     ref = _cli("run", str(ref_scene))
     _, err = ref.communicate(timeout=300)
     assert ref.returncode == 0, err
     a = load_checkpoint(latest_checkpoint(out))
     b = load_checkpoint(latest_checkpoint(ref_out))
-    assert a["attrs"]["step"] == b["attrs"]["step"] == steps
+    assert a["attrs"]["step"] == b["attrs"]["step"] == target
     for k in ("x", "v", "rho"):
         assert np.array_equal(a["arrays"][k], b["arrays"][k]), k
 
