@@ -565,3 +565,51 @@ def count_within(double[:, ::1] x, int[::1] query, long long[::1] offs, int[::1]
         for q in prange(nq, num_threads=n_threads, schedule="static"):
             out[q] = count_row(query[q], offs[q], offs[q + 1], x, nbrs, &box.b, r * r, mp)
     return out_arr
+
+
+cdef double nearest_row(int i, long long k0, long long k1, const double[:, ::1] x,
+                        const int[::1] nbrs, const BoxC* box, double r2,
+                        const unsigned char* mp) noexcept nogil:
+    cdef double d[3]      # local: private to the thread
+    cdef double best = r2, s
+    cdef long long k
+    cdef int j
+    for k in range(k0, k1):
+        j = nbrs[k]
+        if mp[j] == 0:
+            continue
+        d[0] = x[i, 0] - x[j, 0]
+        d[1] = x[i, 1] - x[j, 1]
+        d[2] = x[i, 2] - x[j, 2]
+        min_image(box, d)
+        s = d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
+        if s < best:
+            best = s
+    return sqrt(best)
+
+
+def nearest_within(double[:, ::1] x, int[::1] query, long long[::1] offs, int[::1] nbrs,
+                   CBox box, double r, unsigned char[::1] mask, long long[::1] rows=None,
+                   int n_threads=1):
+    """Per row q (or per entry of `rows`, indices of rows): the distance from query[q] to
+    its nearest neighbour j with mask[j] set, 0 if mask[query[q]] is set itself, r if
+    none is closer than r.  A gather over the rows."""
+    cdef Py_ssize_t nq = query.shape[0] if rows is None else rows.shape[0], t, q
+    out_arr = np.empty(nq, dtype=np.float64)
+    if nq == 0:
+        return out_arr
+    if mask.shape[0] < x.shape[0]:
+        raise ValueError("nearest_within: the mask needs one entry per particle")
+    cdef double[::1] out = out_arr
+    cdef const unsigned char* mp = &mask[0]
+    cdef bint all_rows = rows is None
+    if not all_rows and (np.min(rows) < 0 or np.max(rows) >= query.shape[0]):
+        raise ValueError("nearest_within: rows out of range")
+    with nogil:
+        for t in prange(nq, num_threads=n_threads, schedule="static"):
+            q = t if all_rows else rows[t]
+            if mp[query[q]]:
+                out[t] = 0.0
+            else:
+                out[t] = nearest_row(query[q], offs[q], offs[q + 1], x, nbrs, &box.b, r * r, mp)
+    return out_arr

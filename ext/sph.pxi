@@ -369,6 +369,60 @@ cdef void shepard_row(int i, const double* x, double* vest, const double* v, lon
 # geometry only: the results are bitwise independent of the thread count.
 
 
+cdef void tic_row(int i, long long k0, long long k1, const double* x, const double* rho,
+                  const double* p, const double* m, const int* nb, const KernelC* kp,
+                  const BoxC* box, double* out) noexcept nogil:
+    cdef double d[3]
+    cdef double h2 = kp.h * kp.h, r2, c, gx = 0.0, gy = 0.0, gz = 0.0
+    cdef double rhoi = rho[i], pi_ = p[i], pri = p[i] / (rho[i] * rho[i]), rhoj
+    cdef long long k
+    cdef int j
+    for k in range(k0, k1):
+        j = nb[k]
+        r2 = pair_r2(x, i, j, box, d)
+        if r2 >= h2 or r2 == 0.0:
+            continue
+        rhoj = rho[j]
+        # the symmetric term the pair loop gave, less the difference form
+        c = m[j] * ((pri + p[j] / (rhoj * rhoj)) - (p[j] - pi_) / (rhoi * rhoj)) \
+            * kernel_fr(kp, sqrt(r2))
+        gx += c * d[0]
+        gy += c * d[1]
+        gz += c * d[2]
+    out[0] = gx
+    out[1] = gy
+    out[2] = gz
+
+
+def tensile_correction(double[:, ::1] x, double[::1] rho, double[::1] p, double[::1] m,
+                       int[::1] query, long long[::1] offs, int[::1] nb, long long[::1] rows,
+                       CKernel kernel, CBox box, double[:, ::1] out, int n_threads=1):
+    """out[t], for the row rows[t] (a particle i under tension): what turns the
+    symmetric pressure term of the pair loop into the difference form,
+
+        sum_j m_j [(P_i/rho_i^2 + P_j/rho_j^2) - (P_j - P_i)/(rho_i rho_j)] grad_i W_ij,
+
+    over the fluid and solid neighbours within h.  A gather over the full rows."""
+    cdef Py_ssize_t nr = rows.shape[0], t
+    if nr == 0:
+        return
+    if out.shape[0] < nr:
+        raise ValueError("tensile_correction: out needs one row per entry of rows")
+    if np.min(rows) < 0 or np.max(rows) >= query.shape[0]:
+        raise ValueError("tensile_correction: rows out of range")
+    cdef const double* xp = vec_ptr(x)
+    cdef const double* rp = sca_ptr(rho)
+    cdef const double* pp = sca_ptr(p)
+    cdef const double* mp = sca_ptr(m)
+    cdef const KernelC* kp = &kernel.k
+    cdef long long q
+    with nogil:
+        for t in prange(nr, num_threads=n_threads, schedule="static"):
+            q = rows[t]
+            tic_row(query[q], offs[q], offs[q + 1], xp, rp, pp, mp, &nb[0], kp, &box.b,
+                    &out[t, 0])
+
+
 cdef struct HalfArgs:
     const int* query
     const long long* hoffs
@@ -413,18 +467,20 @@ cdef struct PhaseOut:
 cdef inline void density_slab_t(int s, const HalfArgs* H, const double* x, const double* m,
                                 const signed char* phase, const KernelC* kp,
                                 const BoxC* box, double w0, double* rho,
-                                const PhaseOut* P, const bint do_phase) noexcept nogil:
+                                const PhaseOut* P, int* cnt, const bint do_phase) noexcept nogil:
     """One slab's rows of the density pass; with do_phase (a constant in each caller)
-    also the phase number densities and the solid colour gradient of the wall."""
+    also the phase number densities and the solid colour gradient of the wall; with
+    cnt (not NULL) also each fluid particle's count of neighbours within h."""
     cdef double sum_i, r2, r, w, mi, cf, h2 = kp.h * kp.h
     cdef double nf_i = 0.0, ns_i = 0.0, gx = 0.0, gy = 0.0, gz = 0.0
     cdef double d[3]
     cdef long long q, k
-    cdef int i, j
+    cdef int i, j, c_i
     for q in range(H.srow[s], H.srow[s + 1]):
         i = H.query[q]
         mi = m[i]
         sum_i = 0.0
+        c_i = 0
         if do_phase:
             nf_i = w0
             ns_i = 0.0
@@ -438,9 +494,12 @@ cdef inline void density_slab_t(int s, const HalfArgs* H, const double* x, const
                 r = sqrt(r2)
                 w = kernel_w(kp, r)
                 sum_i += m[j] * w
+                c_i += 1
                 if phase[j] == 0:
                     if H.slab[j] <= s + 1:
                         rho[j] += mi * w
+                        if cnt != NULL:
+                            cnt[j] += 1
                         if do_phase:
                             P.n_f[j] += w
                     if do_phase:
@@ -452,6 +511,8 @@ cdef inline void density_slab_t(int s, const HalfArgs* H, const double* x, const
                     gy += cf * d[1]
                     gz += cf * d[2]
         rho[i] += sum_i + mi * w0
+        if cnt != NULL:
+            cnt[i] += c_i
         if do_phase:
             P.n_f[i] += nf_i
             P.n_s[i] = ns_i
@@ -466,17 +527,19 @@ cdef inline void density_slab_t(int s, const HalfArgs* H, const double* x, const
             if r2 < h2:
                 w = kernel_w(kp, sqrt(r2))
                 rho[j] += m[i] * w
+                if cnt != NULL:
+                    cnt[j] += 1
                 if do_phase:
                     P.n_f[j] += w
 
 
 cdef void density_slab(int s, const HalfArgs* H, const double* x, const double* m,
                        const signed char* phase, const KernelC* kp, const BoxC* box,
-                       double w0, double* rho, const PhaseOut* P) noexcept nogil:
+                       double w0, double* rho, const PhaseOut* P, int* cnt) noexcept nogil:
     if P.n_f != NULL:
-        density_slab_t(s, H, x, m, phase, kp, box, w0, rho, P, True)
+        density_slab_t(s, H, x, m, phase, kp, box, w0, rho, P, cnt, True)
     else:
-        density_slab_t(s, H, x, m, phase, kp, box, w0, rho, P, False)
+        density_slab_t(s, H, x, m, phase, kp, box, w0, rho, P, cnt, False)
 
 
 def summation_density_half(double[:, ::1] x, double[::1] m, signed char[::1] phase,
@@ -484,18 +547,26 @@ def summation_density_half(double[:, ::1] x, double[::1] m, signed char[::1] pha
                            int[::1] slab, long long[::1] slab_rows, long long[::1] wrap_k,
                            long long[::1] wrap_q, CKernel kernel, CBox box,
                            double[::1] rho, int n_threads=1, double[::1] n_f=None,
-                           double[::1] n_s=None, double[:, ::1] grad_cs=None):
+                           double[::1] n_s=None, double[:, ::1] grad_cs=None,
+                           int[::1] count=None):
     """Eq 6 for the fluid rows over a half list: rho_i = m_i W(0) + sum_j m_j W(r_ij).
 
     The sum of `summation_density` over the full rows, in another fixed order (equal
     to round-off), with half the kernel evaluations.  Given n_f, n_s and grad_cs (per
     particle), the same pass also gives each fluid particle what `phase_densities`
     gives with grad_phase = 1 (n_f, n_s self included; the solid colour gradient,
-    which divides by the solids' rho: their densities must be up to date).
+    which divides by the solids' rho: their densities must be up to date).  Given
+    `count` (per particle), it also counts each fluid row's neighbours within h, fluid
+    and solid, as `count_within` does (the free-surface test of the bulk-tension EOS).
     """
     cdef Py_ssize_t nq = query.shape[0], q
     if nq == 0:
         return
+    cdef int* cp = NULL
+    if count is not None:
+        if count.shape[0] < rho.shape[0]:
+            raise ValueError("count needs one entry per particle")
+        cp = &count[0]
     cdef HalfArgs H = half_args(query, hoffs, hnb, slab, slab_rows, wrap_k, wrap_q)
     cdef PhaseOut P
     P.n_f = NULL
@@ -523,12 +594,14 @@ def summation_density_half(double[:, ::1] x, double[::1] m, signed char[::1] pha
         for q in prange(nq, num_threads=n_threads, schedule="static"):
             i = H.query[q]
             rp[i] = 0.0
+            if cp != NULL:
+                cp[i] = 0
             if do_phase:
                 P.n_f[i] = 0.0
         for colour in range(2):
             ncol = (H.nslab - colour + 1) // 2
             for t in prange(ncol, num_threads=n_threads, schedule="dynamic", chunksize=1):
-                density_slab(2 * t + colour, &H, xp, mp, php, kp, &box.b, w0, rp, &P)
+                density_slab(2 * t + colour, &H, xp, mp, php, kp, &box.b, w0, rp, &P, cp)
 
 
 cdef inline void pair_term(int i, int j, const AccelArgs* A, double r2, const double* d,

@@ -19,8 +19,23 @@ from .registry import register
 _RHO0 = Param("rho0", "kg/m^3", "reference density", default=1000.0, low=0.0, low_open=True)
 _C = Param("c", "m/s", "numerical speed of sound", default=2.5, low=0.0, low_open=True)
 _TENSION = Param("tension", "", "'none': the fluid's P = max(P(rho), 0), no tension; "
-                 "'full': P(rho) as written (the paper's)", default="none", kind="str",
-                 choices=("full", "none"))
+                 "'full': P(rho) as written (the paper's); 'bulk': tension only where the "
+                 "kernel support is complete (away from free surfaces)", default="none",
+                 kind="str", choices=("full", "none", "bulk"))
+_TIC = Param("tic", "", "tensile-instability control (Sun et al. 2017): a particle under "
+             "tension takes its pressure term in the difference form "
+             "-sum_j m_j (P_j - P_i)/(rho_i rho_j) grad W, in which a uniform pressure "
+             "exerts no force (momentum is then not exactly conserved)", default=False,
+             kind="bool")
+_BULK_FROM = Param("bulk_from", "1", "with tension = 'bulk': no tension within this distance "
+                   "of a free-surface particle, in units of h", default=0.4, low=0.0,
+                   high=1.0, high_open=True)
+_BULK_TO = Param("bulk_to", "1", "with tension = 'bulk': the full tension beyond this "
+                 "distance of a free-surface particle, in units of h (linear from "
+                 "bulk_from)", default=0.8, low=0.0, low_open=True, high=1.0)
+_BULK_COUNT = Param("bulk_count", "1", "with tension = 'bulk': a particle with fewer than this "
+                    "fraction of the lattice count of neighbours within h is at a free "
+                    "surface", default=0.9, low=0.0, low_open=True, high=1.0)
 
 
 class EquationOfState(Component):
@@ -34,6 +49,12 @@ class EquationOfState(Component):
     a physical stress: a freshly cut surface stores about ten times its surface energy
     σA in it and snaps, at speeds that grow with c (docs/liquid.md).  With ``"none"``
     the cohesion comes from the pairwise force alone, and σ hardly depends on c.
+    ``"bulk"`` carries the full tension only where the kernel support is complete:
+    none within ``bulk_from`` h of a free-surface particle (fewer than ``bulk_count`` ×
+    the lattice count of neighbours within h, :mod:`pysph_frac.surface`), all of it
+    beyond ``bulk_to`` h, linear between.  ``tic`` applies the tensile-instability
+    control to every fluid particle under tension; without it a stretched bulk clumps
+    (docs/liquid.md measures both).
     Solid particles are not affected (``WallBoundary.solid_pressure``).
     :meth:`apply` is called once per step on the whole array of fluid (and active solid)
     densities; a subclass that overrides only :meth:`pressure` is evaluated vectorised in
@@ -42,7 +63,7 @@ class EquationOfState(Component):
     """
 
     registry_kind = "eos"
-    params = (_RHO0, _C, _TENSION)
+    params = (_RHO0, _C, _TENSION, _BULK_FROM, _BULK_TO, _BULK_COUNT, _TIC)
     _compiled = False
 
     @abstractmethod
@@ -60,13 +81,34 @@ class EquationOfState(Component):
 
     @property
     def p_min(self) -> float:
-        """Lowest pressure the fluid carries [Pa]: -inf (``tension = "full"``) or 0."""
+        """Lowest pressure a free-surface particle carries [Pa]: -inf (``tension =
+        "full"``) or 0 (``"none"``, ``"bulk"``)."""
         # a subclass whose own ``params`` leave ``tension`` out keeps the full EOS
-        return 0.0 if getattr(self, "tension", "full") == "none" else -math.inf
+        return -math.inf if getattr(self, "tension", "full") == "full" else 0.0
 
     def effective_pressure(self, rho: np.ndarray) -> np.ndarray:
-        """The fluid's pressure max(P(ρ), p_min) [Pa], vectorised."""
+        """The pressure max(P(ρ), p_min) [Pa] of a free-surface particle, vectorised."""
         return np.maximum(self.pressure(rho), self.p_min)
+
+    @property
+    def carries_tension(self) -> bool:
+        """Whether any fluid particle may get a negative pressure ("full", "bulk")."""
+        return getattr(self, "tension", "full") != "none"
+
+    @property
+    def bulk_tension(self) -> bool:
+        """Whether the tension depends on the distance to the free surface (``"bulk"``)."""
+        return getattr(self, "tension", "full") == "bulk"
+
+    @property
+    def bulk_range(self) -> tuple[float, float]:
+        """(bulk_from, bulk_to) in units of h (defaults for a subclass without them)."""
+        return (float(getattr(self, "bulk_from", 0.4)), float(getattr(self, "bulk_to", 0.8)))
+
+    @property
+    def bulk_surface_count(self) -> float:
+        """``bulk_count``: the free-surface threshold of the neighbour count [1]."""
+        return float(getattr(self, "bulk_count", 0.9))
 
     def uses_python(self) -> bool:
         cls = type(self)
@@ -96,10 +138,12 @@ class Tait(EquationOfState):
     .. math:: P = \frac{c^2\rho_0}{\gamma}\left[\left(\frac{\rho}{\rho_0}\right)^\gamma - 1\right]
 
     No background pressure (as in LAMMPS ``sph/taitwater``).  Parameters: ``rho0``
-    [kg/m^3], ``c`` [m/s], ``gamma`` [1], ``tension`` ("full" or "none", below).
+    [kg/m^3], ``c`` [m/s], ``gamma`` [1], ``tension`` ("full", "none" or "bulk", and
+    ``bulk_from``, ``bulk_to`` [h]: :class:`EquationOfState`).
     """
 
-    params = (_RHO0, _C, Param("gamma", "1", "Tait exponent", default=7.0, low=1.0), _TENSION)
+    params = (_RHO0, _C, Param("gamma", "1", "Tait exponent", default=7.0, low=1.0), _TENSION,
+              _BULK_FROM, _BULK_TO, _BULK_COUNT, _TIC)
     _compiled = True
 
     @property
@@ -121,7 +165,8 @@ class Tait(EquationOfState):
 class Linear(EquationOfState):
     r"""Linear (Cole-free, isothermal) equation of state :math:`P = c^2(\rho-\rho_0)`.
 
-    Parameters: ``rho0`` [kg/m^3], ``c`` [m/s], ``tension`` ("full" or "none").
+    Parameters: ``rho0`` [kg/m^3], ``c`` [m/s], ``tension`` ("full", "none" or "bulk"),
+    ``bulk_from``, ``bulk_to`` [h].
     """
 
     _compiled = True
@@ -142,3 +187,9 @@ def check_eos(eos: EquationOfState) -> None:
     d = float(np.asarray(eos.pressure(np.array([1.001 * eos.rho0])))[0]) - p0
     if abs(p0) > 1e-9 * max(1.0, eos.c**2 * eos.rho0) or d <= 0:
         raise ParameterError(f"{type(eos).__name__}: need P(rho0) = 0 and dP/drho > 0")
+    if eos.bulk_tension:
+        lo, hi = eos.bulk_range
+        if not lo < hi:
+            raise ParameterError(f"{type(eos).__name__}: eos.bulk_from = {lo} must be below "
+                                 f"eos.bulk_to = {hi} (both in units of h, "
+                                 "0 <= bulk_from < bulk_to <= 1)")

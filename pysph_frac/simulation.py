@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from . import _core
+from . import _core, surface
 from .domain import Domain
 from .eos import EquationOfState, check_eos
 from .forces import InteractionForce
@@ -150,6 +150,7 @@ class Simulation:
         #: when the wall asks for them (WallBoundary.wants_phase_densities), else None
         self.phase_densities: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._phase_buf: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._count_buf: np.ndarray | None = None   # neighbour counts (tension = "bulk")
         self._solid_w: np.ndarray | None = None   # W per solid-row entry, this step
         self._solid_w_valid = False
         self.time = 0.0
@@ -278,6 +279,11 @@ class Simulation:
                                self.n_threads)
         fl = nl.fluid
         self.phase_densities = None
+        count = None
+        if self.eos.bulk_tension and nl.half is not None:
+            if self._count_buf is None or len(self._count_buf) != len(ps):
+                self._count_buf = np.empty(len(ps), dtype=np.int32)
+            count = self._count_buf
         if nl.half is not None:
             phase = None
             if len(sl.query) and self.wall.wants_phase_densities():
@@ -287,16 +293,36 @@ class Simulation:
                 phase = self._phase_buf
             _core.summation_density_half(ps.x, ps.m, ps.phase, fl.query, *nl.half.args(),
                                          self.ckernel, self.domain.cbox, ps.rho,
-                                         self.n_threads, *(phase or (None, None, None)))
+                                         self.n_threads, *(phase or (None, None, None)),
+                                         count)
             self.phase_densities = phase
         else:
             _core.summation_density(ps.x, ps.m, fl.query, fl.offsets, fl.nbrs, self.ckernel,
                                     self.domain.cbox, ps.rho, None, True, self.n_threads)
-        self.eos.apply(ps.rho, fl.query, ps.p, self.eos.p_min, self.n_threads)
+        if self.eos.bulk_tension:
+            self._bulk_tension_pressure(count)
+        else:
+            self.eos.apply(ps.rho, fl.query, ps.p, self.eos.p_min, self.n_threads)
         for src in self.sources:  # e.g. an outlet's tension-free buffer
             hook = getattr(src, "adjust_pressure", None)
             if hook is not None:
                 hook(self)
+
+    def _bulk_tension_pressure(self, count: np.ndarray | None) -> None:
+        """``tension = "bulk"``: the Tait pressure, its tension weighted by the distance
+        to the free surface (:mod:`pysph_frac.surface`).  Only the particles under
+        tension need that distance, so a liquid at rest (compressed by its cohesion)
+        pays for nothing but the neighbour counts of the density pass."""
+        ps, fl, eos = self.particles, self.nlist.fluid, self.eos
+        eos.apply(ps.rho, fl.query, ps.p, -math.inf, self.n_threads)
+        neg = np.flatnonzero(ps.p[fl.query] < 0.0)
+        if len(neg) == 0:
+            return
+        flags = surface.surface_flags(self, eos.bulk_surface_count, count)
+        lo, hi = eos.bulk_range
+        w = surface.bulk_weight(surface.surface_distance(self, flags, neg), self.kernel.h,
+                                lo, hi)
+        ps.p[fl.query[neg]] *= w
 
     def update_accelerations(self) -> None:
         ps, fl, half = self.particles, self.nlist.fluid, self.nlist.half
@@ -305,11 +331,29 @@ class Simulation:
                 ps.x, ps.vest, ps.rho, ps.p, ps.m, ps.phase, fl.query, *half.args(),
                 self.ckernel, self.domain.cbox, self.mu, self.cforce, self.gravity, ps.a,
                 self.n_threads)
+        else:
+            self.n_pairs = _core.accelerations(
+                ps.x, ps.vest, ps.rho, ps.p, ps.m, ps.phase, fl.query, fl.offsets, fl.nbrs,
+                self.ckernel, self.domain.cbox, self.mu, self.cforce, self.gravity, ps.a,
+                self.n_threads)
+        if getattr(self.eos, "tic", False):
+            self._tensile_control()
+
+    def _tensile_control(self) -> None:
+        """``eos.tic``: every fluid particle under tension (P_i < 0) takes its pressure
+        term in the difference form -sum_j m_j (P_j - P_i)/(rho_i rho_j) grad W (Sun et
+        al. 2017), in which a uniform pressure exerts no force; the pair loop gave it
+        the symmetric form, and a gather over the rows under tension swaps one for the
+        other.  Nothing is visited where no particle is under tension."""
+        ps, fl = self.particles, self.nlist.fluid
+        rows = np.flatnonzero(ps.p[fl.query] < 0.0)
+        if len(rows) == 0:
             return
-        self.n_pairs = _core.accelerations(
-            ps.x, ps.vest, ps.rho, ps.p, ps.m, ps.phase, fl.query, fl.offsets, fl.nbrs,
-            self.ckernel, self.domain.cbox, self.mu, self.cforce, self.gravity, ps.a,
-            self.n_threads)
+        g = np.empty((len(rows), 3))
+        _core.tensile_correction(ps.x, ps.rho, ps.p, ps.m, fl.query, fl.offsets, fl.nbrs,
+                                 rows.astype(np.int64), self.ckernel, self.domain.cbox, g,
+                                 self.n_threads)
+        ps.a[fl.query[rows]] += g
 
     def update_forces(self) -> None:
         """Everything between the predictor and the corrector."""

@@ -535,7 +535,7 @@ class Outlet:
 
     def adjust_pressure(self, sim: Any) -> None:
         """Floor the pressure of the particles past the plane at 0 (no EOS tension)."""
-        if self.buffer <= 0 or sim.eos.p_min >= 0.0:   # a tension-free EOS floored it
+        if self.buffer <= 0 or not sim.eos.carries_tension:   # a tension-free EOS floored it
             return
         f, beyond = self._beyond(sim)
         idx = f[beyond > 0]

@@ -195,7 +195,7 @@ class ProximityRatioWall(WallBoundary):
                                   sim.n_threads, 1 if self.normal == "solid" else 0)
         phi = n_f / (n_f + n_s)
         n0 = sim.eos.rho0 / ps.m[rows.query]
-        if self.stray_fraction > 0 and sim.eos.p_min < 0.0:   # (none to remove otherwise)
+        if self.stray_fraction > 0 and sim.eos.carries_tension:   # (none to remove otherwise)
             # A stray particle at a wall sits at about half the bulk density (its solid
             # neighbours), so the Tait EOS gives it the full tension -rho0 c^2/gamma, and
             # P/rho^2 pulls it onto the wall; each bounce-back then returns it along the

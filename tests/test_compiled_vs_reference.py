@@ -14,6 +14,7 @@ import pytest
 import pysph_frac as pf
 import pysph_frac._reference as ref
 from pysph_frac import _core
+from pysph_frac.geometry import box_lattice
 from pysph_frac.particles import FLUID
 
 
@@ -310,3 +311,53 @@ def test_count_within_equals_numpy(scene):
     got_f = _core.count_within(ps.x, fl.query, fl.offsets, fl.nbrs, d.cbox, r,
                                mask.view(np.uint8), 1)
     assert np.array_equal(got_f, want_f) and np.any(want_f < want)
+
+
+def test_tensile_control_equals_reference(slab, const):
+    """eos.tic: the rows under tension take the difference form (P_j - P_i)/(rho_i rho_j);
+    the compiled engine (the symmetric pair loop, then a gather over the rows under
+    tension) equals the reference's pair sum, and every row not under tension is what
+    it is without the control."""
+    kw = dict(eos=pf.Tait(rho0=const.RHO0, c=const.C, tension="full", tic=True))
+    sim = _scene(slab, const, "eos", **kw)
+    plain = _scene(slab, const, "eos",
+                   eos=pf.Tait(rho0=const.RHO0, c=const.C, tension="full", tic=False))
+    rho, p = _p_for_mode(sim, *_ref_fields(sim))
+    ps = sim.particles
+    force = sim.force
+    a_ref = ref.accelerations(ps.x, ps.vest, rho, p, ps.m, ps.phase, sim.mu, sim.h,
+                              ref.wendland_c2_dwdr, force.strength_matrix(),
+                              lambda r, h: force.shape(r, h), sim.gravity, *_box(sim),
+                              force_shape_sf=lambda r, h: force.solid_shape(r, h), tic=True)
+    f = sim.fluid_idx
+    tense = f[ps.p[f] < 0.0]
+    assert 0 < len(tense) < len(f)          # the cut top of the layer is under tension
+    amax = np.max(np.abs(a_ref[f]))
+    assert np.max(np.abs(ps.a[f] - a_ref[f])) < 1e-10 * amax
+    calm = np.setdiff1d(f, tense)
+    assert np.array_equal(ps.a[calm], plain.particles.a[calm])
+    assert np.max(np.abs(ps.a[tense] - plain.particles.a[tense])) > 1e-2 * amax
+
+
+def test_tensile_control_exerts_no_force_under_uniform_tension():
+    """With the control a uniform tension exerts no force on a particle, however
+    disordered its neighbours; the symmetric sum does (the spurious attraction behind
+    the tensile instability)."""
+    rng = np.random.default_rng(4)
+    dx, n = 1e-3, 12
+    L = n * dx
+    box = ([0.0] * 3, [L] * 3, [True] * 3)
+    x = box_lattice([0, 0, 0], [L, L, L], dx)
+    x = (x + 0.2 * dx * rng.standard_normal(x.shape)) % L
+    m = np.full(len(x), 1000.0 * dx**3)
+    h = 3.0 * dx
+    rho = ref.summation_density(x, m, h, ref.wendland_c2_w, *box)
+    phase = np.zeros(len(x), dtype=int)
+    scale = 500.0 / (1000.0 * dx)          # |P| / (rho dx)
+    acc = {}
+    p = np.full(len(x), -500.0)
+    for tic in (True, False):
+        acc[tic] = np.linalg.norm(ref.pressure_acceleration(
+            x, rho, p, m, phase, h, ref.wendland_c2_dwdr, *box, tic=tic), axis=1)
+    assert np.max(acc[True]) < 1e-12 * scale
+    assert np.median(acc[False]) > 0.1 * scale

@@ -76,7 +76,8 @@ def test_defaults_resolved() -> None:
     c = s.config
     assert c["kernel"] == {"model": "wendland_c2", "h": 40 ** (1 / 3) * DX}
     assert c["eos"] == {"model": "tait", "rho0": 1000.0, "c": 10.0, "gamma": 7.0,
-                        "tension": "none"}
+                        "tension": "none", "bulk_from": 0.4, "bulk_to": 0.8,
+                        "bulk_count": 0.9, "tic": False}
     assert c["particles"]["mass"] == pytest.approx(1000.0 * DX**3)
     assert c["output"]["dir"] == "runs/tiny"
     assert c["viscosity"]["mu"] == 1.296e-3

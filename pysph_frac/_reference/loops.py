@@ -551,13 +551,16 @@ def linear_pressure(rho, rho0, c, p_min=-np.inf):
 # Momentum equation (Eq 5), term by term.
 
 
-def pressure_acceleration(x, rho, p, m, phase, h, dwdr, lo=None, hi=None, periodic=None):
+def pressure_acceleration(x, rho, p, m, phase, h, dwdr, lo=None, hi=None, periodic=None,
+                          tic=False):
     r"""Pressure part of Eq 5, for fluid particles (solid rows are zero).
 
     .. math:: \mathbf a^P_i = -\sum_j m_j \left( \frac{P_i}{\rho_i^2}
        + \frac{P_j}{\rho_j^2} \right) \nabla_i W_{ij}
 
-    summed over all ``j`` (fluid and solid) within ``h``.
+    summed over all ``j`` (fluid and solid) within ``h``.  With ``tic`` (the
+    tensile-instability control, Sun et al. 2017) a particle with P_i < 0 takes the
+    difference form :math:`-\sum_j m_j (P_j - P_i)/(\rho_i\rho_j) \nabla_i W_{ij}`.
 
     Parameters
     ----------
@@ -587,6 +590,9 @@ def pressure_acceleration(x, rho, p, m, phase, h, dwdr, lo=None, hi=None, period
     i, j, rij, r = pairs(x, h, lo, hi, periodic)
     grad_w = _over_r(dwdr(r, h), r)[:, None] * rij
     coeff = -m[j] * (p[i] / rho[i] ** 2 + p[j] / rho[j] ** 2)
+    if tic:
+        tense = p[i] < 0.0
+        coeff[tense] = (-m[j] * (p[j] - p[i]) / (rho[i] * rho[j]))[tense]
     a = _sum_vector(i, coeff[:, None] * grad_w, n)
     a[phase != FLUID] = 0.0
     return a
@@ -740,6 +746,7 @@ def accelerations(
     hi=None,
     periodic=None,
     force_shape_sf=None,
+    tic=False,
 ):
     r"""Total PF-SPH acceleration of Eq 5 for fluid particles (solid rows are zero).
 
@@ -773,6 +780,8 @@ def accelerations(
         Body acceleration (m/s^2).
     lo, hi, periodic
         Box, as in :func:`pairs`.
+    tic : bool, optional
+        Tensile-instability control in the pressure term (:func:`pressure_acceleration`).
 
     Returns
     -------
@@ -780,7 +789,7 @@ def accelerations(
         Acceleration (m/s^2).
     """
     phase = np.asarray(phase)
-    a = pressure_acceleration(x, rho, p, m, phase, h, dwdr, lo, hi, periodic)
+    a = pressure_acceleration(x, rho, p, m, phase, h, dwdr, lo, hi, periodic, tic)
     a += viscous_acceleration(x, vest, rho, m, phase, mu, h, dwdr, lo, hi, periodic)
     if s_matrix is not None:
         a += pairwise_acceleration(x, m, phase, s_matrix, h, force_shape, lo, hi, periodic,
