@@ -8,12 +8,15 @@ run injects exactly the same particles.
 
 from __future__ import annotations
 
+import logging
 import math
 from typing import Any
 
 import numpy as np
 
 from .particles import FLUID
+
+_log = logging.getLogger(__name__)
 
 FEEDS = ("layers", "random", "parcels")
 
@@ -160,6 +163,7 @@ class ConstantFluxInlet:
         self.n_layers = 0          # layers inserted so far (beyond the initial piston)
         self.n_inserted = 0        # particles inserted so far by the "random"/"parcels" feed
         self.n_gap_filled = 0      # of those, inserted to fill gaps (``fill_gaps``)
+        self._told_full = False    # the full-inlet notice is logged once per run
 
     @property
     def velocity(self) -> np.ndarray:
@@ -315,6 +319,7 @@ class ConstantFluxInlet:
             col_free = np.bincount(self._col_of, weights=~free, minlength=self.n_columns) == 0
             starts = np.flatnonzero(np.all([np.roll(col_free, -j) for j in range(n)], axis=0))
             if len(starts) == 0:
+                self._tell_full(sim)
                 break  # the inlet is full: the volume owed is carried over
             # keyed by the count so far: a restart draws the same places
             rng = np.random.default_rng([self.seed, self.n_inserted, 2**29])
@@ -338,6 +343,15 @@ class ConstantFluxInlet:
         if placed:
             sim.particles.add(np.concatenate(placed), self.mass, FLUID, v, self.rho0)
             sim.particles_changed()
+
+    def _tell_full(self, sim: Any) -> None:
+        if not self._told_full:
+            self._told_full = True
+            _log.warning(
+                "injection: the parcel inlet is full at t = %.4g s (Q = %.3g m^3/s): parcels "
+                "dropped into a full inlet leave gaps and seams in the inflow; a flux that "
+                "keeps the inlet full is a continuous inflow, which injection.feed = "
+                "\"layers\" feeds without them (docs/liquid.md)", sim.time, self.Q)
 
     def _block(self, cells: np.ndarray) -> np.ndarray:
         """Lattice places of ``parcel`` layers over ``cells``, from the insertion plane."""

@@ -730,6 +730,23 @@ def test_saturated_slug_moves_at_K_s_cos_phi():
     assert k60 / k0 == pytest.approx(0.5, rel=1e-12)
 
 
+def test_a_full_parcel_inlet_says_so_once(caplog):
+    """A flux that keeps the parcel inlet full is told, once, that a layer feed carries it
+    without seams; a low flux is told nothing."""
+    import logging
+
+    for Q, expected in ((1.0 * 2e-3 * 4.8e-3, 1), (0.01 * 2e-3 * 4.8e-3, 0)):
+        caplog.clear()
+        sim = _tiny(Q=Q, t_end=3e-3, feed="parcels", prefill=False, parcel=4).make_simulation(
+            threads=1)
+        with caplog.at_level(logging.WARNING, logger="pysph_frac.sources"):
+            sim.run(t_end=3e-3)
+        told = [r for r in caplog.records if "parcel inlet is full" in r.getMessage()]
+        assert len(told) == expected, Q
+        if told:
+            assert 'injection.feed = "layers"' in told[0].getMessage()
+
+
 def test_a_stored_scene_without_fill_gaps_ran_without_it():
     """A scene stored before injection.fill_gaps existed was run with the gaps left, so it
     differs from the default (a resume or a finished sweep case is refused) and matches
