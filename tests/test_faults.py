@@ -49,10 +49,18 @@ def _scene(tmp_path: Path, name: str, steps: int, vtu: float = 0.0) -> tuple[Pat
     return p, out
 
 
+def _interactive_signals() -> None:
+    """In the child: SIGINT at its default, as in a terminal.  A test run started in
+    the background of a shell (nohup, `&`) ignores SIGINT, its children inherit that,
+    and a run rightly leaves an ignored signal ignored."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _cli(*args: str, **kw) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-m", "pysph_frac", *args], env=child_env(),
                             cwd=Path(args[1]).parent if len(args) > 1 else None,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=_interactive_signals, **kw)
 
 
 def _wait_for_steps(out: Path, proc: subprocess.Popen, timeout: float = 60.0) -> None:
