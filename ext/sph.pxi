@@ -467,20 +467,18 @@ cdef struct PhaseOut:
 cdef inline void density_slab_t(int s, const HalfArgs* H, const double* x, const double* m,
                                 const signed char* phase, const KernelC* kp,
                                 const BoxC* box, double w0, double* rho,
-                                const PhaseOut* P, int* cnt, const bint do_phase) noexcept nogil:
+                                const PhaseOut* P, const bint do_phase) noexcept nogil:
     """One slab's rows of the density pass; with do_phase (a constant in each caller)
-    also the phase number densities and the solid colour gradient of the wall; with
-    cnt (not NULL) also each fluid particle's count of neighbours within h."""
+    also the phase number densities and the solid colour gradient of the wall."""
     cdef double sum_i, r2, r, w, mi, cf, h2 = kp.h * kp.h
     cdef double nf_i = 0.0, ns_i = 0.0, gx = 0.0, gy = 0.0, gz = 0.0
     cdef double d[3]
     cdef long long q, k
-    cdef int i, j, c_i
+    cdef int i, j
     for q in range(H.srow[s], H.srow[s + 1]):
         i = H.query[q]
         mi = m[i]
         sum_i = 0.0
-        c_i = 0
         if do_phase:
             nf_i = w0
             ns_i = 0.0
@@ -494,12 +492,9 @@ cdef inline void density_slab_t(int s, const HalfArgs* H, const double* x, const
                 r = sqrt(r2)
                 w = kernel_w(kp, r)
                 sum_i += m[j] * w
-                c_i += 1
                 if phase[j] == 0:
                     if H.slab[j] <= s + 1:
                         rho[j] += mi * w
-                        if cnt != NULL:
-                            cnt[j] += 1
                         if do_phase:
                             P.n_f[j] += w
                     if do_phase:
@@ -511,8 +506,6 @@ cdef inline void density_slab_t(int s, const HalfArgs* H, const double* x, const
                     gy += cf * d[1]
                     gz += cf * d[2]
         rho[i] += sum_i + mi * w0
-        if cnt != NULL:
-            cnt[i] += c_i
         if do_phase:
             P.n_f[i] += nf_i
             P.n_s[i] = ns_i
@@ -527,19 +520,17 @@ cdef inline void density_slab_t(int s, const HalfArgs* H, const double* x, const
             if r2 < h2:
                 w = kernel_w(kp, sqrt(r2))
                 rho[j] += m[i] * w
-                if cnt != NULL:
-                    cnt[j] += 1
                 if do_phase:
                     P.n_f[j] += w
 
 
 cdef void density_slab(int s, const HalfArgs* H, const double* x, const double* m,
                        const signed char* phase, const KernelC* kp, const BoxC* box,
-                       double w0, double* rho, const PhaseOut* P, int* cnt) noexcept nogil:
+                       double w0, double* rho, const PhaseOut* P) noexcept nogil:
     if P.n_f != NULL:
-        density_slab_t(s, H, x, m, phase, kp, box, w0, rho, P, cnt, True)
+        density_slab_t(s, H, x, m, phase, kp, box, w0, rho, P, True)
     else:
-        density_slab_t(s, H, x, m, phase, kp, box, w0, rho, P, cnt, False)
+        density_slab_t(s, H, x, m, phase, kp, box, w0, rho, P, False)
 
 
 def summation_density_half(double[:, ::1] x, double[::1] m, signed char[::1] phase,
@@ -547,26 +538,18 @@ def summation_density_half(double[:, ::1] x, double[::1] m, signed char[::1] pha
                            int[::1] slab, long long[::1] slab_rows, long long[::1] wrap_k,
                            long long[::1] wrap_q, CKernel kernel, CBox box,
                            double[::1] rho, int n_threads=1, double[::1] n_f=None,
-                           double[::1] n_s=None, double[:, ::1] grad_cs=None,
-                           int[::1] count=None):
+                           double[::1] n_s=None, double[:, ::1] grad_cs=None):
     """Eq 6 for the fluid rows over a half list: rho_i = m_i W(0) + sum_j m_j W(r_ij).
 
     The sum of `summation_density` over the full rows, in another fixed order (equal
     to round-off), with half the kernel evaluations.  Given n_f, n_s and grad_cs (per
     particle), the same pass also gives each fluid particle what `phase_densities`
     gives with grad_phase = 1 (n_f, n_s self included; the solid colour gradient,
-    which divides by the solids' rho: their densities must be up to date).  Given
-    `count` (per particle), it also counts each fluid row's neighbours within h, fluid
-    and solid, as `count_within` does (the free-surface test of the bulk-tension EOS).
+    which divides by the solids' rho: their densities must be up to date).
     """
     cdef Py_ssize_t nq = query.shape[0], q
     if nq == 0:
         return
-    cdef int* cp = NULL
-    if count is not None:
-        if count.shape[0] < rho.shape[0]:
-            raise ValueError("count needs one entry per particle")
-        cp = &count[0]
     cdef HalfArgs H = half_args(query, hoffs, hnb, slab, slab_rows, wrap_k, wrap_q)
     cdef PhaseOut P
     P.n_f = NULL
@@ -594,14 +577,12 @@ def summation_density_half(double[:, ::1] x, double[::1] m, signed char[::1] pha
         for q in prange(nq, num_threads=n_threads, schedule="static"):
             i = H.query[q]
             rp[i] = 0.0
-            if cp != NULL:
-                cp[i] = 0
             if do_phase:
                 P.n_f[i] = 0.0
         for colour in range(2):
             ncol = (H.nslab - colour + 1) // 2
             for t in prange(ncol, num_threads=n_threads, schedule="dynamic", chunksize=1):
-                density_slab(2 * t + colour, &H, xp, mp, php, kp, &box.b, w0, rp, &P, cp)
+                density_slab(2 * t + colour, &H, xp, mp, php, kp, &box.b, w0, rp, &P)
 
 
 cdef inline void pair_term(int i, int j, const AccelArgs* A, double r2, const double* d,

@@ -103,12 +103,13 @@ class EquationOfState(Component):
     @property
     def bulk_range(self) -> tuple[float, float]:
         """(bulk_from, bulk_to) in units of h (defaults for a subclass without them)."""
-        return (float(getattr(self, "bulk_from", 0.4)), float(getattr(self, "bulk_to", 0.8)))
+        return (float(getattr(self, "bulk_from", _BULK_FROM.default)),
+                float(getattr(self, "bulk_to", _BULK_TO.default)))
 
     @property
     def bulk_surface_count(self) -> float:
         """``bulk_count``: the free-surface threshold of the neighbour count [1]."""
-        return float(getattr(self, "bulk_count", 0.9))
+        return float(getattr(self, "bulk_count", _BULK_COUNT.default))
 
     def uses_python(self) -> bool:
         cls = type(self)
@@ -138,8 +139,9 @@ class Tait(EquationOfState):
     .. math:: P = \frac{c^2\rho_0}{\gamma}\left[\left(\frac{\rho}{\rho_0}\right)^\gamma - 1\right]
 
     No background pressure (as in LAMMPS ``sph/taitwater``).  Parameters: ``rho0``
-    [kg/m^3], ``c`` [m/s], ``gamma`` [1], ``tension`` ("full", "none" or "bulk", and
-    ``bulk_from``, ``bulk_to`` [h]: :class:`EquationOfState`).
+    [kg/m^3], ``c`` [m/s], ``gamma`` [1], ``tension`` ("full", "none" or "bulk", with
+    ``bulk_from``, ``bulk_to`` [h] and ``bulk_count`` [1]) and ``tic``
+    (:class:`EquationOfState`).
     """
 
     params = (_RHO0, _C, Param("gamma", "1", "Tait exponent", default=7.0, low=1.0), _TENSION,
@@ -165,8 +167,8 @@ class Tait(EquationOfState):
 class Linear(EquationOfState):
     r"""Linear (Cole-free, isothermal) equation of state :math:`P = c^2(\rho-\rho_0)`.
 
-    Parameters: ``rho0`` [kg/m^3], ``c`` [m/s], ``tension`` ("full", "none" or "bulk"),
-    ``bulk_from``, ``bulk_to`` [h].
+    Parameters: ``rho0`` [kg/m^3], ``c`` [m/s], ``tension`` ("full", "none" or "bulk",
+    with ``bulk_from``, ``bulk_to`` [h] and ``bulk_count`` [1]) and ``tic``.
     """
 
     _compiled = True

@@ -150,7 +150,6 @@ class Simulation:
         #: when the wall asks for them (WallBoundary.wants_phase_densities), else None
         self.phase_densities: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._phase_buf: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
-        self._count_buf: np.ndarray | None = None   # neighbour counts (tension = "bulk")
         self._solid_w: np.ndarray | None = None   # W per solid-row entry, this step
         self._solid_w_valid = False
         self.time = 0.0
@@ -279,11 +278,6 @@ class Simulation:
                                self.n_threads)
         fl = nl.fluid
         self.phase_densities = None
-        count = None
-        if self.eos.bulk_tension and nl.half is not None:
-            if self._count_buf is None or len(self._count_buf) != len(ps):
-                self._count_buf = np.empty(len(ps), dtype=np.int32)
-            count = self._count_buf
         if nl.half is not None:
             phase = None
             if len(sl.query) and self.wall.wants_phase_densities():
@@ -293,14 +287,13 @@ class Simulation:
                 phase = self._phase_buf
             _core.summation_density_half(ps.x, ps.m, ps.phase, fl.query, *nl.half.args(),
                                          self.ckernel, self.domain.cbox, ps.rho,
-                                         self.n_threads, *(phase or (None, None, None)),
-                                         count)
+                                         self.n_threads, *(phase or (None, None, None)))
             self.phase_densities = phase
         else:
             _core.summation_density(ps.x, ps.m, fl.query, fl.offsets, fl.nbrs, self.ckernel,
                                     self.domain.cbox, ps.rho, None, True, self.n_threads)
         if self.eos.bulk_tension:
-            self._bulk_tension_pressure(count)
+            self._bulk_tension_pressure()
         else:
             self.eos.apply(ps.rho, fl.query, ps.p, self.eos.p_min, self.n_threads)
         for src in self.sources:  # e.g. an outlet's tension-free buffer
@@ -308,17 +301,17 @@ class Simulation:
             if hook is not None:
                 hook(self)
 
-    def _bulk_tension_pressure(self, count: np.ndarray | None) -> None:
+    def _bulk_tension_pressure(self) -> None:
         """``tension = "bulk"``: the Tait pressure, its tension weighted by the distance
-        to the free surface (:mod:`pysph_frac.surface`).  Only the particles under
-        tension need that distance, so a liquid at rest (compressed by its cohesion)
-        pays for nothing but the neighbour counts of the density pass."""
+        to the free surface (:mod:`pysph_frac.surface`).  The surface is looked for only
+        when some particle is under tension, so a liquid at rest (compressed by its
+        cohesion) pays for nothing more than the plain EOS."""
         ps, fl, eos = self.particles, self.nlist.fluid, self.eos
         eos.apply(ps.rho, fl.query, ps.p, -math.inf, self.n_threads)
         neg = np.flatnonzero(ps.p[fl.query] < 0.0)
         if len(neg) == 0:
             return
-        flags = surface.surface_flags(self, eos.bulk_surface_count, count)
+        flags = surface.surface_flags(self, eos.bulk_surface_count)
         lo, hi = eos.bulk_range
         w = surface.bulk_weight(surface.surface_distance(self, flags, neg), self.kernel.h,
                                 lo, hi)
@@ -351,8 +344,8 @@ class Simulation:
             return
         g = np.empty((len(rows), 3))
         _core.tensile_correction(ps.x, ps.rho, ps.p, ps.m, fl.query, fl.offsets, fl.nbrs,
-                                 rows.astype(np.int64), self.ckernel, self.domain.cbox, g,
-                                 self.n_threads)
+                                 rows.astype(np.int64, copy=False), self.ckernel,
+                                 self.domain.cbox, g, self.n_threads)
         ps.a[fl.query[rows]] += g
 
     def update_forces(self) -> None:

@@ -20,6 +20,7 @@ weak-compressibility monitor (:func:`pysph_frac.liquid.compressibility`).
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -30,6 +31,7 @@ from . import _core
 SURFACE_THRESHOLD = 0.8
 
 
+@lru_cache(maxsize=16)
 def lattice_count(h: float, dx: float) -> int:
     """Neighbours within h [m] of a particle of the simple cubic Δx lattice, dx [m]."""
     n = int(math.ceil(h / dx))
@@ -38,21 +40,14 @@ def lattice_count(h: float, dx: float) -> int:
     return int(np.sum(r2 < h * h)) - 1
 
 
-def surface_flags(sim: Any, threshold: float = SURFACE_THRESHOLD,
-                  count: np.ndarray | None = None) -> np.ndarray:
-    """(n_particles,) bool: the fluid particles at a free surface (solids: False).
-
-    ``count`` (per particle, e.g. from the density pass) holds the neighbour counts
-    within h of the fluid rows; without it they are counted here."""
+def surface_flags(sim: Any, threshold: float = SURFACE_THRESHOLD) -> np.ndarray:
+    """(n_particles,) bool: the fluid particles at a free surface (solids: False)."""
     ps, fl = sim.particles, sim.nlist.fluid
     h = sim.kernel.h
-    if count is None:
-        c = _core.count_within(ps.x, fl.query, fl.offsets, fl.nbrs, sim.domain.cbox, h,
+    count = _core.count_within(ps.x, fl.query, fl.offsets, fl.nbrs, sim.domain.cbox, h,
                                None, sim.n_threads)
-    else:
-        c = count[fl.query]
     flags = np.zeros(len(ps), dtype=bool)
-    flags[fl.query] = c < threshold * lattice_count(h, sim.dx)
+    flags[fl.query] = count < threshold * lattice_count(h, sim.dx)
     return flags
 
 

@@ -36,7 +36,7 @@ def test_two_threads_bitwise_equal_to_one(slab, const):
 
 
 def test_bulk_tension_with_tensile_control_is_thread_independent(slab, const):
-    """The bulk-tension EOS (neighbour counts from the density pass, distances to the
+    """The bulk-tension EOS (neighbour counts and distances to the free
     surface) and the tensile-instability control (a gather over the rows under
     tension) keep the run bitwise independent of the thread count."""
     runs = [_run(slab, const, n, n_steps=60,
