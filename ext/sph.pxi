@@ -762,3 +762,65 @@ def accelerations_half(double[:, ::1] x, double[:, ::1] vest, double[::1] rho,
             ap[3 * i + 1] = ap[3 * i + 1] + A.g[1]
             ap[3 * i + 2] = ap[3 * i + 2] + A.g[2]
     return npairs
+
+
+# -- continuity density (the alternative to Eq 6) ------------------------------------
+cdef void continuity_row(int i, long long k0, long long k1, const double* x,
+                         const double* v, const double* rho, const double* m,
+                         const signed char* phase, const int* nb, const KernelC* kp,
+                         const BoxC* box, double back, double dhc,
+                         double* out) noexcept nogil:
+    cdef double d[3]
+    cdef double h2 = kp.h * kp.h, r2, fr, bj, s = 0.0, diff = 0.0
+    cdef double rhoi = rho[i]
+    cdef long long k
+    cdef int j, a
+    for k in range(k0, k1):
+        j = nb[k]
+        # the pair at the middle of the step: a fluid particle back by half its move
+        bj = back if phase[j] == 0 else 0.0
+        for a in range(3):
+            d[a] = (x[3 * i + a] - back * v[3 * i + a]) - (x[3 * j + a] - bj * v[3 * j + a])
+        min_image(box, d)
+        r2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
+        if r2 >= h2 or r2 == 0.0:
+            continue
+        fr = kernel_fr(kp, sqrt(r2))
+        s += m[j] * fr * ((v[3 * i] - v[3 * j]) * d[0] + (v[3 * i + 1] - v[3 * j + 1]) * d[1]
+                          + (v[3 * i + 2] - v[3 * j + 2]) * d[2])
+        if phase[j] == 0:
+            diff += m[j] / rho[j] * (rhoi - rho[j]) * fr
+    out[i] = s + 2.0 * dhc * diff
+
+
+def continuity_rate(double[:, ::1] x, double[:, ::1] v, double[::1] rho, double[::1] m,
+                    signed char[::1] phase, int[::1] query, long long[::1] offs, int[::1] nb,
+                    CKernel kernel, CBox box, double back, double delta_hc,
+                    double[::1] out, int n_threads=1):
+    """out[i] = D rho_i / Dt for the fluid rows (a gather over the full rows):
+
+        sum_j m_j (v_i - v_j) . grad_i W(x_i - back v_i - x_j + back v_j)
+        + delta_hc * sum_{j fluid} 2 (rho_j - rho_i) (x_ji . grad_i W_ij) / r_ij^2 m_j / rho_j
+
+    v is the velocity each particle moved with over the step (a solid's is its wall
+    velocity, and a solid does not move), and the pairs are taken where they were
+    `back` seconds earlier (half a step: the midpoint rule); the second sum is the
+    density diffusion of Molteni & Colagrossi (2009), delta_hc = delta h_s c [m^2/s]
+    (0: none)."""
+    cdef Py_ssize_t nq = query.shape[0], q
+    if nq == 0:
+        return
+    if out.shape[0] < x.shape[0]:
+        raise ValueError("continuity_rate: out needs one entry per particle")
+    cdef const double* xp = vec_ptr(x)
+    cdef const double* vp = vec_ptr(v)
+    cdef const double* rp = sca_ptr(rho)
+    cdef const double* mp = sca_ptr(m)
+    cdef const signed char* php = &phase[0]
+    cdef const int* nbp = &nb[0] if nb.shape[0] > 0 else NULL
+    cdef const KernelC* kp = &kernel.k
+    cdef double* op = &out[0]
+    with nogil:
+        for q in prange(nq, num_threads=n_threads, schedule="static"):
+            continuity_row(query[q], offs[q], offs[q + 1], xp, vp, rp, mp, php, nbp, kp,
+                           &box.b, back, delta_hc, op)

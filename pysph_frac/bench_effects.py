@@ -11,7 +11,8 @@ machine slows every part alike):
   builds their insertions and removals force, at the window's mean build time);
 - each reporter (front tracker, weak-compressibility monitor, VTU frames, checkpoints,
   summary) and the health monitor;
-- the list builds, and the pair loops as a whole.
+- the list builds, and the pair loops as a whole (the continuity density's pass and the
+  tensile-instability control's gather apart, when a scene declares them).
 
 The terms inside the pair loops (viscosity, the pairwise force, gravity, and the
 wall's phase densities in the density pass) cannot be timed where they run; they are
@@ -94,7 +95,9 @@ def window_costs(scene, threads: int, start: float, window: float) -> dict:
                     "summation_density": "walls: active solids' density",
                     "summation_density_half": "pair loops: density",
                     "accelerations_half": "pair loops: momentum",
-                    "accelerations": "pair loops: momentum"}
+                    "accelerations": "pair loops: momentum",
+                    "continuity_rate": "pair loops: continuity density",
+                    "tensile_correction": "eos: tensile-instability control"}
         saved = {n: getattr(_core, n) for n in core_fns}
         for n, label in core_fns.items():
             setattr(_core, n, timer.wrap(label, saved[n]))

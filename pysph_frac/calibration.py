@@ -73,8 +73,9 @@ class Resolution:
     dx [m], n_neighbours (h = n^(1/3) dx), c [m/s], rho0 [kg/m^3], mu_settle [Pa s]
     (relaxation viscosity of films and free drops), threads, the registry name of
     the pairwise-force shape (``force_model``) whose strengths are calibrated, and the
-    EOS's ``tension`` ("none" or "full", :class:`pysph_frac.eos.Tait`).  The defaults are
-    the paper's settings; :func:`resolution_of` gives a preset's.
+    EOS's ``tension`` ("none" or "full", :class:`pysph_frac.eos.Tait`) and the
+    ``density`` model (``Simulation(density=...)``).  The defaults are the paper's
+    settings; :func:`resolution_of` gives a preset's.
     """
 
     dx: float = 2e-4
@@ -85,6 +86,7 @@ class Resolution:
     threads: int | None = None
     force_model: str = "shigorina2019"
     tension: str = "full"
+    density: str = "summation"
 
     def force(self, s_ff: float, s_sf: float = 0.0) -> InteractionForce:
         """The calibrated force shape with strengths s_ff, s_sf [N]."""
@@ -135,7 +137,7 @@ def _sim(ps: ParticleSet, dom: Domain, res: Resolution, s_ff: float, s_sf: float
     return Simulation(ps, dom, WendlandC2(h=res.h), eos,
                       mu=res.mu_settle if mu is None else mu,
                       force=res.force(s_ff, s_sf), wall=wall,
-                      n_threads=res.threads, dx=res.dx)
+                      n_threads=res.threads, dx=res.dx, density=res.density)
 
 
 def _mean_err(vals: Sequence[float]) -> tuple[float, float]:
@@ -190,7 +192,9 @@ def _film_sim(s_ff: float, res: Resolution, thickness: int, width: int, spacing:
     x = box_lattice([0, 0, 0], [L, L, H], spacing)
     if perturb > 0:
         x += np.random.default_rng(seed).uniform(-perturb, perturb, x.shape) * spacing
-    ps = ParticleSet.from_arrays(x, res.mass)
+    # a continuity density starts at the lattice's own density (its zero-pressure
+    # state), surface layers included: a cut support is no deficit there
+    ps = ParticleSet.from_arrays(x, res.mass, rho=res.mass / spacing**3)
     h = res.h
     dom = Domain([0, 0, -4 * h], [L, L, H + 4 * h], [True, True, False])
     return _sim(ps, dom, res, s_ff), L * L

@@ -34,7 +34,9 @@ class FractureSpec:
     "spectral" or "diamond_square"; wall layers (0: the minimum for full kernel
     support); buffer [m] above the top for the inlet (0: 2 h); tail [m], the walls'
     length below the outlet plane z = -L (None: 0 here; a scene with an outlet makes it
-    the outlet's buffer plus slack, so the outflow leaves between walls).
+    the outlet's buffer plus slack, so the outflow leaves between walls); overhang [m],
+    the walls' length above the buffer, where the inlet inserts its fluid (None: 0 here;
+    a scene with the continuity density makes it h).
     """
 
     width: float
@@ -49,6 +51,7 @@ class FractureSpec:
     layers: int = 0
     buffer: float = 0.0
     tail: float | None = None
+    overhang: float | None = None
     g: float = 9.81
 
     def gravity(self) -> np.ndarray:
@@ -98,7 +101,9 @@ def build_fracture(spec: FractureSpec, dx: float, h: float):
     The walls go on below z = -L by ``spec.tail`` (None: 0; rounded up to whole dx),
     flat with the surface's profile at -L, so that fluid past an outlet plane there
     still flows between walls.  The surface above -L does not depend on it.  Returns
-    (solid (N,3), wall_id (N,), field, domain, z_top_of_walls).
+    (solid (N,3), wall_id (N,), field, domain, z_top): z_top is the buffer's top, where
+    an inlet inserts its fluid; the walls go on above it by ``spec.overhang`` (None: 0;
+    rounded up to whole dx).
     """
     nx = _snap(spec.width, dx, "width")
     _snap(spec.length, dx, "length")
@@ -112,13 +117,17 @@ def build_fracture(spec: FractureSpec, dx: float, h: float):
     if not (math.isfinite(tail) and tail >= 0):
         raise ParameterError(f"fracture.tail: must be a finite length >= 0 m, got {tail}")
     z_end = z_lo - math.ceil(tail / dx - 1e-9) * dx
+    over = 0.0 if spec.overhang is None else spec.overhang
+    if not (math.isfinite(over) and over >= 0):
+        raise ParameterError(f"fracture.overhang: must be a finite length >= 0 m, got {over}")
+    z_wall = z_hi + math.ceil(over / dx - 1e-9) * dx
     # the field spans [-L, top]: below -L it is evaluated at its edge (a flat tail)
-    field = height_field(spec, dx, (z_lo, z_hi))
+    field = height_field(spec, dx, (z_lo, z_hi))   # flat above z_hi (clamped)
     solid, wall_id = rough_fracture_walls(field, spec.aperture, dx, layers,
-                                          ((0.0, nx * dx), (z_end, z_hi)), normal_axis=1)
+                                          ((0.0, nx * dx), (z_end, z_wall)), normal_axis=1)
     y_lo = float(solid[:, 1].min()) - h
     y_hi = float(solid[:, 1].max()) + h
-    dom = Domain([0.0, y_lo, z_end - 2.0 * h], [nx * dx, y_hi, z_hi + 2.0 * h],
+    dom = Domain([0.0, y_lo, z_end - 2.0 * h], [nx * dx, y_hi, z_wall + 2.0 * h],
                  [True, False, False])
     return solid, wall_id, field, dom, z_hi
 

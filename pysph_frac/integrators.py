@@ -21,8 +21,10 @@ class Integrator(Component):
     ``sim.moving_idx`` (the fluid) and must set ``sim.particles.vest``, the velocity the
     viscous term reads at the new positions; then the Simulation updates densities,
     walls and accelerations ``sim.particles.a`` [m/s^2]; ``correct(sim, dt)`` completes
-    the velocities; ``next_dt(sim)`` [s] returns the next step (finite, > 0).  Its
-    parameters are read at every call.
+    the velocities; ``next_dt(sim)`` [s] returns the next step (finite, > 0).  Between
+    ``predict`` and ``correct``, ``sim.particles.v`` must be the velocity the particles
+    moved with over the step (x^{n+1} = x^n + dt v): the continuity density integrates
+    with it.  Its parameters are read at every call.
     """
 
     registry_kind = "integrator"

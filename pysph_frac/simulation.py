@@ -36,6 +36,10 @@ from .walls import NoWall, WallBoundary
 log = logging.getLogger(__name__)
 
 
+#: the density models of ``Simulation(density=...)``
+DENSITY_MODELS = ("summation", "continuity")
+
+
 def resolve_threads(n_threads: int | None) -> int:
     """None or -1: OpenMP's default (honours OMP_NUM_THREADS); otherwise n >= 1."""
     if n_threads is None or n_threads == -1:
@@ -107,6 +111,21 @@ class Simulation:
         (Newton's third law; default).  False: every pair from both sides (the full
         rows), which is slower and equal to round-off.  Either way the results are
         bitwise independent of the thread count.
+    density : how the fluid's density is found.  ``"summation"`` (Eq 6, the paper's):
+        rho_i = sum_j m_j W_ij at every step; a particle whose support is cut (a free
+        surface, the rim of a cavity) reads a deficit.  ``"continuity"``: rho is a
+        state variable, integrated from D rho_i/Dt = sum_j m_j (v_i - v_j) . grad_i
+        W_ij (fluid and solid neighbours, a solid moving with its wall velocity) plus
+        the density diffusion below; it changes only where the flow compresses or
+        stretches the fluid.  Integrated by the midpoint rule: the rate is taken with
+        the velocity the particles moved with over the step (``particles.v`` between
+        the integrator's predict and correct) at the pair positions of mid-step, so the
+        density follows the actual move, whatever set the velocity (an inlet, a
+        piston).
+    density_diffusion : delta of the density diffusion term of Molteni & Colagrossi
+        (2009), delta h_s c sum_j 2 (rho_j - rho_i) (x_ji . grad_i W_ij)/r^2 m_j/rho_j
+        over the fluid neighbours, with h_s = h/2 the smoothing length of a support h
+        [dimensionless, >= 0; 0.1 is the usual value]; only with ``"continuity"``.
     """
 
     def __init__(
@@ -127,9 +146,21 @@ class Simulation:
         n_table: int = 8193,
         health: HealthMonitor | None = None,
         half_list: bool = True,
+        density: str = "summation",
+        density_diffusion: float = 0.1,
     ) -> None:
         if mu < 0 or not math.isfinite(mu):
             raise ParameterError(f"mu: must be >= 0 Pa s, got {mu!r}")
+        if density not in DENSITY_MODELS:
+            raise ParameterError(f"density: must be one of {', '.join(DENSITY_MODELS)}, "
+                                 f"got {density!r}")
+        if not (density_diffusion >= 0 and math.isfinite(density_diffusion)):
+            raise ParameterError("density_diffusion: must be a finite number >= 0, got "
+                                 f"{density_diffusion!r}")
+        self.density = density
+        self.density_diffusion = float(density_diffusion)
+        self._drho: np.ndarray | None = None   # D rho/Dt over the last step [kg/m^3/s]
+        self._step_dt: float | None = None       # dt of the step in progress [s]
         self.particles = particles
         self.domain = domain
         self.kernel = kernel
@@ -170,6 +201,8 @@ class Simulation:
     def effects(self) -> list[str]:
         """The physics this scene evaluates, for the run log and summary."""
         eff = [f"pressure ({self.eos.describe()})"]
+        if self.density == "continuity":
+            eff.append(f"continuity density (diffusion delta={self.density_diffusion:g})")
         if self.mu > 0:
             eff.append(f"viscosity (Morris 1997, mu={self.mu:g} Pa s)")
         if self.force is not None:
@@ -213,6 +246,14 @@ class Simulation:
             log.info("effect: %s", e)
         self._attached = True
         if not getattr(self, "_restored", False):
+            if self.density == "continuity":
+                # a state variable now: an unset (zero) density starts at rho0
+                ps, f = self.particles, self.moving_idx
+                unset = f[~(ps.rho[f] > 0.0)]
+                if len(unset):
+                    ps.rho[unset] = self.eos.rho0
+                    log.info("continuity density: %d fluid particles start at rho0",
+                             len(unset))
             self.update_forces()
             self.dt = self.integrator.next_dt(self)
         else:
@@ -278,20 +319,27 @@ class Simulation:
                                self.n_threads)
         fl = nl.fluid
         self.phase_densities = None
-        if nl.half is not None:
+        wants_phase = bool(len(sl.query)) and self.wall.wants_phase_densities()
+        continuity = self.density == "continuity"
+        # with the continuity density the fluid's summation is needed only for the
+        # wall's phase densities, and written to a scratch copy
+        if nl.half is not None and (wants_phase or not continuity):
+            rho_out = ps.rho.copy() if continuity else ps.rho
             phase = None
-            if len(sl.query) and self.wall.wants_phase_densities():
+            if wants_phase:
                 n = len(ps)
                 if self._phase_buf is None or len(self._phase_buf[0]) != n:
                     self._phase_buf = (np.empty(n), np.empty(n), np.empty((n, 3)))
                 phase = self._phase_buf
             _core.summation_density_half(ps.x, ps.m, ps.phase, fl.query, *nl.half.args(),
-                                         self.ckernel, self.domain.cbox, ps.rho,
+                                         self.ckernel, self.domain.cbox, rho_out,
                                          self.n_threads, *(phase or (None, None, None)))
             self.phase_densities = phase
-        else:
+        elif not continuity:
             _core.summation_density(ps.x, ps.m, fl.query, fl.offsets, fl.nbrs, self.ckernel,
                                     self.domain.cbox, ps.rho, None, True, self.n_threads)
+        if continuity and self._step_dt is not None:
+            self._continuity_step(self._step_dt)
         if self.eos.bulk_tension:
             self._bulk_tension_pressure()
         else:
@@ -300,6 +348,44 @@ class Simulation:
             hook = getattr(src, "adjust_pressure", None)
             if hook is not None:
                 hook(self)
+
+    def _continuity_step(self, dt: float) -> None:
+        """rho^{n+1} = rho^n + dt D rho/Dt, the rate taken at the middle of the step
+        (positions back by dt/2 along v, the velocity the particles moved with over the
+        step: the midpoint rule, consistent with the move whatever set v)."""
+        ps, fl = self.particles, self.nlist.fluid
+        n = len(ps)
+        if self._drho is None or len(self._drho) != n:
+            self._drho = np.zeros(n)
+        dhc = self.density_diffusion * 0.5 * self.h * self.eos.c
+        _core.continuity_rate(ps.x, ps.v, ps.rho, ps.m, ps.phase, fl.query, fl.offsets,
+                              fl.nbrs, self.ckernel, self.domain.cbox, 0.5 * dt, dhc,
+                              self._drho, self.n_threads)
+        ps.rho[fl.query] += dt * self._drho[fl.query]
+
+    def _continuity_jumps(self, x_old: np.ndarray) -> None:
+        """A wall that moves fluid particles without a velocity (a bounce-back) changes
+        the continuity density as it changes the summation density: the moved particle
+        and each fluid neighbour take the change of W between the old and the new
+        positions (each pair once).  The next pressure sees it, as with Eq 6."""
+        ps, fl = self.particles, self.nlist.fluid
+        moved = np.flatnonzero(np.any(ps.x[fl.query] != x_old[fl.query], axis=1))
+        if len(moved) == 0:
+            return
+        k0, k1 = fl.offsets[moved], fl.offsets[moved + 1]
+        counts = k1 - k0
+        i = np.repeat(fl.query[moved], counts)
+        ks = np.repeat(k0 - (counts.cumsum() - counts), counts) + np.arange(counts.sum())
+        j = fl.nbrs[ks]
+        box = self.domain
+        r_new = np.linalg.norm(box.minimum_image(ps.x[i] - ps.x[j]), axis=1)
+        r_old = np.linalg.norm(box.minimum_image(x_old[i] - x_old[j]), axis=1)
+        dw = self.ckernel.w(r_new) - self.ckernel.w(r_old)
+        np.add.at(ps.rho, i, ps.m[j] * dw)
+        was_moved = np.zeros(len(ps), dtype=bool)
+        was_moved[fl.query[moved]] = True
+        other = (ps.phase[j] == FLUID) & ~was_moved[j]     # a moved j sums its own row
+        np.add.at(ps.rho, j[other], ps.m[i[other]] * dw[other])
 
     def _bulk_tension_pressure(self) -> None:
         """``tension = "bulk"``: the Tait pressure, its tension weighted by the distance
@@ -358,8 +444,11 @@ class Simulation:
         # the wall velocity reuses W of the solids' density pass for every particle
         # the wall has not moved (a bounce-back moves a few)
         reuse = extrapolate and self._solid_w_valid
-        x_before = ps.x.copy() if reuse else None
+        jumps = self.density == "continuity" and len(sl.query) > 0
+        x_before = ps.x.copy() if (reuse or jumps) else None
         self.wall.apply(self)
+        if jumps and ps.x.shape == x_before.shape:
+            self._continuity_jumps(x_before)
         if extrapolate:
             if reuse and ps.x.shape == x_before.shape:
                 moved = np.any(ps.x != x_before, axis=1).view(np.uint8)
@@ -377,7 +466,11 @@ class Simulation:
             self.attach()
         dt = self.dt
         self.integrator.predict(self, dt)
-        self.update_forces()
+        self._step_dt = dt          # the continuity density integrates over this step
+        try:
+            self.update_forces()
+        finally:
+            self._step_dt = None
         self.integrator.correct(self, dt)
         self.time += dt
         self.step += 1

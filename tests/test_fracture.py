@@ -764,3 +764,76 @@ def test_a_stored_scene_without_fill_gaps_ran_without_it():
     assert len(diff) == 1 and diff[0].startswith("injection.fill_gaps:")
     off = _tiny(feed="parcels", prefill=False, fill_gaps=False)
     assert scene_differences(stored, off.resolved_toml()) == []
+
+
+def _filled_column(overhang):
+    """A smooth fracture filled from a layer inlet at q = 1.125 m/s (the liquid settings
+    at c = 14 m/s, the full EOS tension, the continuity density), after 9 ms."""
+    d = {
+        "run": {"name": "col", "t_end": 9e-3},
+        "output": {"vtu_every": 0.0},
+        "particles": {"dx": 4e-4},
+        "fracture": {"width": 4.8e-3, "length": 1.2e-2, "aperture": 2e-3,
+                     "overhang": overhang},
+        "injection": {"Q": 1.125 * 4.8e-3 * 2e-3, "feed": "layers"},
+        "kernel": {"n_neighbours": 90},
+        "eos": {"c": 14.0, "tension": "full"},
+        "density": {"model": "continuity"},
+        "viscosity": {"mu": 4.6e-3},
+        "force": {"model": "smooth", "s_ff": 1.38e-4, "s_sf": 8.69e-5},
+        "wall": {"model": "proximity_ratio"},
+    }
+    sc = scene_from_dict(d)
+    sim = sc.make_simulation(threads=1)
+    sim.run(t_end=sc.t_end)
+    return sim
+
+
+def _count_density_offset(sim):
+    """Median (summation - continuity density)/rho0 over the released fluid with a
+    complete support (more than 2 h below the insertion plane and above the front)."""
+    from pysph_frac import _core
+
+    ps, fl = sim.particles, sim.nlist.fluid
+    rs = ps.rho.copy()
+    _core.summation_density(ps.x, ps.m, fl.query, fl.offsets, fl.nbrs, sim.ckernel,
+                            sim.domain.cbox, rs, None, True, 1)
+    top = next(s for s in sim.sources if type(s).__name__ == "ConstantFluxInlet").top
+    z = ps.x[fl.query, 2]
+    inner = (z < top - 2 * sim.h) & (z > z.min() + 2 * sim.h)
+    assert inner.sum() > 100
+    return float(np.median((rs[fl.query] - ps.rho[fl.query])[inner]) / 1000.0)
+
+
+@pytest.mark.slow
+def test_continuity_density_needs_walls_over_the_inlet():
+    """With the continuity density, fluid inserted where the walls end counts the walls'
+    support it moves into as a compression (the summation density sees the same change
+    as part of a cut support): the column then holds fewer particles than its density
+    says.  Walls overhanging the insertion plane by h (the default with the continuity
+    density) keep the two densities together."""
+    with_walls = _count_density_offset(_filled_column(None))
+    without = _count_density_offset(_filled_column(0.0))
+    assert abs(with_walls) < 0.01
+    assert without < -0.02
+
+
+def test_the_walls_overhang_the_inlet_with_the_continuity_density():
+    """With the continuity density the walls go on h (rounded up to dx) above the
+    insertion plane; the fracture below, the inlet and every solid there are unchanged;
+    with the summation density nothing is added."""
+    plain = _tiny(rough=True)
+    cont = scene_from_dict(dict(plain.config, density={"model": "continuity"}))
+    a, b = plain.particles(), cont.particles()
+    sa, sb = a.x[a.phase == SOLID], b.x[b.phase == SOLID]
+    top = plain.fracture["z_top"]
+    assert cont.fracture["z_top"] == top
+    h, dx = plain.h, 4e-4
+    assert sa[:, 2].max() == pytest.approx(top - 0.5 * dx)       # cell centres
+    assert sb[:, 2].max() == pytest.approx(top - 0.5 * dx + math.ceil(h / dx - 1e-9) * dx)
+    below = sb[sb[:, 2] <= top + 1e-12]
+    key = np.lexsort(sa.T)
+    assert np.array_equal(sa[key], below[np.lexsort(below.T)])
+    assert cont.fracture["inlet"].top == plain.fracture["inlet"].top
+    # stated as given: None keeps meaning h with the continuity density
+    assert "overhang" not in cont.resolved_toml()

@@ -85,7 +85,7 @@ def test_defaults_resolved() -> None:
     assert "solid" not in c
     assert s.n_fluid == 257 and s.n_solid == 0
     assert list(c) == ["run", "output", "domain", "particles", "fluid", "kernel", "eos",
-                       "viscosity", "force", "gravity", "wall", "integrator", "health"]
+                       "density", "viscosity", "force", "gravity", "wall", "integrator", "health"]
 
 
 def test_resolved_toml_round_trips_to_itself() -> None:
@@ -357,3 +357,22 @@ def test_a_scene_stored_before_the_tension_key_resumes_only_with_full_tension() 
     assert scene_differences(stored, new) == ['eos.tension: "full" -> "none"']
     full = load_default_scene().with_overrides({"eos.tension": "full"}).resolved_toml()
     assert scene_differences(stored, full) == []
+
+
+def test_density_section() -> None:
+    sc = scene_from_dict(tiny(density={"model": "continuity", "diffusion": 0.05}))
+    sim = sc.make_simulation()
+    assert sim.density == "continuity" and sim.density_diffusion == 0.05
+    assert scene_from_dict(tiny()).make_simulation().density == "summation"
+    one_error(tiny(density={"model": "sum"}), "density.model", "'summation', 'continuity'")
+    one_error(tiny(density={"diffusion": -1.0}), "density.diffusion", "[0, inf)")
+
+
+def test_a_scene_stored_before_the_density_section_resumes_with_summation() -> None:
+    new = load_default_scene().resolved_toml()
+    head, rest = new.split("[density]\n")
+    stored = head + rest[rest.index("\n["):].lstrip("\n")
+    assert "[density]" not in stored
+    assert scene_differences(stored, new) == []
+    cont = load_default_scene().with_overrides({"density.model": "continuity"}).resolved_toml()
+    assert scene_differences(stored, cont) == ['density.model: "summation" -> "continuity"']

@@ -46,6 +46,7 @@ __all__ = [
     "cubic_spline_shape",
     "pairwise_force_shape_tartakovsky2019",
     "summation_density",
+    "continuity_rate",
     "phase_number_densities",
     "proximity_ratio",
     "colour_function",
@@ -596,6 +597,63 @@ def pressure_acceleration(x, rho, p, m, phase, h, dwdr, lo=None, hi=None, period
     a = _sum_vector(i, coeff[:, None] * grad_w, n)
     a[phase != FLUID] = 0.0
     return a
+
+
+def continuity_rate(x, u, rho, m, phase, h, dwdr, delta_hc=0.0, lo=None, hi=None,
+                    periodic=None, back=0.0):
+    r"""Rate of the continuity density, for fluid particles (solid rows are zero).
+
+    .. math:: \frac{D\rho_i}{Dt} = \sum_j m_j (\mathbf u_i - \mathbf u_j)\cdot
+       \nabla_i W_{ij} + \delta h_s c \sum_{j\ \mathrm{fluid}} 2(\rho_j - \rho_i)
+       \frac{\mathbf x_{ji}\cdot\nabla_i W_{ij}}{r_{ij}^2} \frac{m_j}{\rho_j}
+
+    summed over all ``j`` within ``h`` (the second sum, the density diffusion of
+    Molteni & Colagrossi 2009, over the fluid ones), with every pair taken at the
+    positions ``back`` seconds earlier: a fluid particle at x - back u, a solid at x.
+
+    Parameters
+    ----------
+    x, u : (N, 3) array_like
+        Positions (m) and the velocity each particle moves with (m/s); a solid's is its
+        wall velocity (it does not move).
+    rho, m : (N,) array_like
+        Density (kg/m^3), mass (kg).
+    phase : (N,) array_like of int
+        ``0`` fluid, ``1`` solid.
+    h : float
+        Kernel support (m).
+    dwdr : callable
+        Kernel derivative ``dwdr(r, h)``.
+    delta_hc : float
+        :math:`\delta h_s c` (m^2/s); 0: no diffusion.
+    lo, hi, periodic
+        Box, as in :func:`pairs`.
+    back : float
+        Time (s) by which the fluid positions are taken back along u (half a step for the
+        midpoint rule).
+
+    Returns
+    -------
+    (N,) ndarray
+        :math:`D\rho/Dt` (kg/m^3/s).
+    """
+    u = np.asarray(u, dtype=np.float64)
+    rho = np.asarray(rho, dtype=np.float64)
+    m = np.asarray(m, dtype=np.float64)
+    phase = np.asarray(phase)
+    x = np.asarray(x, dtype=np.float64) - back * np.where((phase == FLUID)[:, None], u, 0.0)
+    n = m.size
+    i, j, rij, r = pairs(x, h, lo, hi, periodic)
+    grad_w = _over_r(dwdr(r, h), r)[:, None] * rij
+    terms = m[j] * np.einsum("ij,ij->i", u[i] - u[j], grad_w)
+    fluid_j = phase[j] == FLUID
+    psi = 2.0 * (rho[j] - rho[i]) * _over_r(np.einsum("ij,ij->i", -rij, grad_w), r * r)
+    vol_j = np.zeros_like(psi)
+    np.divide(m[j], rho[j], out=vol_j, where=fluid_j)
+    terms = terms + delta_hc * psi * vol_j
+    out = _sum_scalar(i, terms, n)
+    out[phase != FLUID] = 0.0
+    return out
 
 
 def viscous_acceleration(x, vest, rho, m, phase, mu, h, dwdr, lo=None, hi=None, periodic=None):

@@ -225,6 +225,8 @@ class Scene:
             self.component("kernel"),
             self.component("eos"),
             mu=c["viscosity"]["mu"],
+            density=c["density"]["model"],
+            density_diffusion=c["density"]["diffusion"],
             force=self.component("force"),
             gravity=gravity,
             wall=self.component("wall"),
@@ -476,6 +478,9 @@ def _fracture(cfg: dict[str, Any], dx: float, h: float, errors: list[str]
     if spec.tail is None:
         spec = dataclasses.replace(spec, tail=outlet_buffer + outlet_slack)
     cfg["fracture"]["tail"] = spec.tail     # resolved: a stored scene states what was built
+    if spec.overhang is None and inj is not None and cfg["density"]["model"] == "continuity":
+        # (not written back: None keeps meaning "h with the continuity density")
+        spec = dataclasses.replace(spec, overhang=h)
     try:
         solid, wall_id, field, dom, z_top = build_fracture(spec, dx, h)
     except (ValueError, ParameterError) as exc:

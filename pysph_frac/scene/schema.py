@@ -139,6 +139,15 @@ _BLOCK = (
           kind="vec3"),
 )
 _VISCOSITY = (Param("mu", "Pa s", "dynamic viscosity", default=1.296e-3, low=0.0),)
+_DENSITY = (
+    Param("model", "", "'summation': rho = sum_j m_j W_ij at every step (the paper's Eq 6; "
+          "a cut support reads a deficit); 'continuity': rho integrated from "
+          "D rho/Dt = sum_j m_j (v_i - v_j) . grad W_ij, which changes only where the flow "
+          "compresses or stretches the fluid", default="summation",
+          kind="str", choices=("summation", "continuity")),
+    Param("diffusion", "1", "with model = 'continuity': delta of the density diffusion "
+          "term (Molteni & Colagrossi 2009); 0: none", default=0.1, low=0.0),
+)
 _GRAVITY = (Param("g", "m/s^2", "gravitational acceleration", default=(0.0, 0.0, 0.0),
                   kind="vec3"),)
 _N_NEIGHBOURS = Param("n_neighbours", "1", "h = n^(1/3) dx", default=40.0, low=0.0,
@@ -167,6 +176,10 @@ _FRACTURE = (
           "leaves between walls instead of hanging from the walls' lower edge as a pendant "
           "drop); None: the outlet's buffer plus slack with [injection], else 0",
           default=None, low=0.0, allow_none=True),
+    Param("overhang", "m", "wall length above the inlet's insertion plane (the fluid "
+          "inserted there has its whole solid support from the start); None: h with "
+          "density.model = 'continuity' (which would otherwise count the walls' end moving "
+          "past as a compression), else 0", default=None, low=0.0, allow_none=True),
 )
 _INJECTION = (
     Param("Q", "m^3/s", "volumetric injection flux", low=0.0, low_open=True),
@@ -233,9 +246,10 @@ _COMPONENTS: dict[str, tuple[str, str]] = {
 #: are optional and kept apart: a [fracture] replaces [domain] and [gravity])
 _PLAIN: dict[str, tuple[Param, ...]] = {
     "run": _RUN, "output": _OUTPUT, "domain": _DOMAIN, "particles": _PARTICLES,
-    "viscosity": _VISCOSITY, "gravity": _GRAVITY, "health": HealthMonitor.params,
+    "viscosity": _VISCOSITY, "density": _DENSITY, "gravity": _GRAVITY,
+    "health": HealthMonitor.params,
 }
 #: every allowed section, in the order of the resolved configuration
 SECTIONS = ("run", "output", "domain", "particles", "fluid", "solid", "kernel", "eos",
-            "viscosity", "force", "gravity", "wall", "integrator", "health", "fracture",
+            "density", "viscosity", "force", "gravity", "wall", "integrator", "health", "fracture",
             "injection", "analysis")

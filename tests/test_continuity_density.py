@@ -1,0 +1,247 @@
+"""The continuity density (``Simulation(density="continuity")``).
+
+D rho_i/Dt = sum_j m_j (u_i - u_j) . grad_i W_ij, with u the extrapolated velocity of a
+fluid particle and the wall velocity of a solid, plus the density diffusion of Molteni &
+Colagrossi (2009).  Checked against the NumPy reference, against the analytic rate of
+linear velocity fields, against the summation density it is the time derivative of
+(second order in dt), and for thread independence and exact restarts.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import pysph_frac as pf
+import pysph_frac._reference as ref
+from pysph_frac.io.checkpoint import load_checkpoint, save_checkpoint
+from pysph_frac.params import ParameterError
+
+
+def _box(sim):
+    d = sim.domain
+    return d.lo, d.hi, d.periodic
+
+
+def _slab_sim(slab, const, delta=0.1, **kw):
+    kw.setdefault("eos", pf.Tait(rho0=const.RHO0, c=const.C, tension="full"))
+    return slab(nxy=10, n_fluid=6, n_solid=5, perturb=0.15, solid_perturb=0.15, v_sigma=0.2,
+                seed=23, mu=const.MU, gravity=const.G, wall=pf.NoWall(solid_pressure="clamp"),
+                force=pf.PairwiseForce2019(s_ff=const.S_FF, s_sf=const.S_SF),
+                density="continuity", density_diffusion=delta, **kw)
+
+
+def test_rate_equals_reference_with_walls_and_diffusion(slab, const):
+    """One step's density change over dt is the reference rate with the velocities the
+    particles moved with, at the pair positions of mid-step."""
+    sim = _slab_sim(slab, const)
+    sim.attach()
+    ps = sim.particles
+    f = sim.fluid_idx
+    # a density field that is not uniform, so the diffusion term is not zero
+    rng = np.random.default_rng(2)
+    ps.rho[f] = const.RHO0 * (1.0 + 0.02 * rng.standard_normal(len(f)))
+    rho0 = ps.rho.copy()
+    dt = 2e-5
+    n_builds = sim.nlist.n_builds
+    sim._step_dt = dt
+    sim.update_density()
+    assert sim.nlist.n_builds == n_builds          # same order: nothing moved
+    got = (ps.rho[f] - rho0[f]) / dt
+    dhc = 0.1 * 0.5 * sim.h * sim.eos.c
+    want = ref.continuity_rate(ps.x, ps.v, rho0, ps.m, ps.phase, sim.h, ref.wendland_c2_dwdr,
+                               dhc, *_box(sim), back=0.5 * dt)[f]
+    scale = np.max(np.abs(want))
+    assert scale > 0
+    assert np.max(np.abs(got - want)) < 1e-8 * scale
+    # the diffusion and the mid-step positions are real parts of it
+    plain = ref.continuity_rate(ps.x, ps.v, rho0, ps.m, ps.phase, sim.h,
+                                ref.wendland_c2_dwdr, 0.0, *_box(sim), back=0.5 * dt)[f]
+    assert np.max(np.abs(plain - want)) > 1e-2 * scale
+    now = ref.continuity_rate(ps.x, ps.v, rho0, ps.m, ps.phase, sim.h, ref.wendland_c2_dwdr,
+                              dhc, *_box(sim))[f]
+    assert np.max(np.abs(now - want)) > 1e-6 * scale
+
+
+def _lattice_rate(lattice, const, grad_v):
+    """Reference rate of a cubic lattice block moving with v = grad_v x, at its centre."""
+    n = 14
+    x = lattice((n, n, n))
+    x -= x.mean(axis=0)
+    v = x @ np.asarray(grad_v).T
+    m = np.full(len(x), const.MASS)
+    rho = np.full(len(x), const.RHO0)
+    rate = ref.continuity_rate(x, v, rho, m, np.zeros(len(x), dtype=int), const.H,
+                               ref.wendland_c2_dwdr)
+    centre = np.linalg.norm(x, axis=1) < 0.6 * const.DX * 1.8
+    return rate[centre], x
+
+
+def test_rate_of_a_uniform_compression_is_minus_rho_div_v(lattice, const):
+    """v = -alpha x: D rho/Dt = rho0 div v = 3 alpha rho0 away from the block's edges (to
+    the lattice's discretisation error of the kernel moment, 0.5 %)."""
+    alpha = 50.0
+    rate, _ = _lattice_rate(lattice, const, -alpha * np.eye(3))
+    want = 3.0 * alpha * const.RHO0
+    assert len(rate) > 0
+    assert np.max(np.abs(rate / want - 1.0)) < 5e-3
+
+
+def test_a_rigid_motion_leaves_the_density_unchanged(lattice, const):
+    """A rotation (antisymmetric velocity gradient) compresses nothing: every pair term
+    vanishes, at every particle, edges included."""
+    omega = np.array([[0.0, -30.0, 10.0], [30.0, 0.0, -20.0], [-10.0, 20.0, 0.0]])
+    n = 8
+    x = lattice((n, n, n))
+    v = x @ omega.T + np.array([0.3, -0.1, 0.2])
+    m = np.full(len(x), const.MASS)
+    rate = ref.continuity_rate(x, v, np.full(len(x), const.RHO0), m,
+                               np.zeros(len(x), dtype=int), const.H, ref.wendland_c2_dwdr)
+    assert np.max(np.abs(rate)) < 1e-9 * const.RHO0 * 30.0
+
+
+def test_the_diffusion_smooths_a_density_bump(lattice, const):
+    """A Gaussian bump of density (width w) in a periodic box at rest: the diffusion
+    takes mass out of its centre and puts it beyond its inflection (r > sqrt(3) w);
+    a uniform density it leaves alone."""
+    n, w = 14, 1.5 * const.DX
+    L = n * const.DX
+    box = ([0.0] * 3, [L] * 3, [True] * 3)
+    x = lattice((n, n, n))
+    c = np.full(3, 0.5 * L)
+    r = np.linalg.norm(x - c, axis=1)
+    rho = const.RHO0 * (1.0 + 0.01 * np.exp(-r**2 / (2 * w**2)))
+    zero = np.zeros_like(x)
+    m = np.full(len(x), const.MASS)
+    phase = np.zeros(len(x), dtype=int)
+    rate = ref.continuity_rate(x, zero, rho, m, phase, const.H, ref.wendland_c2_dwdr, 1e-4,
+                               *box)
+    assert np.all(rate[r < w] < 0.0)
+    ring = np.abs(r - 3.0 * w) < 0.5 * const.DX
+    assert np.any(ring) and np.all(rate[ring] > 0.0)
+    uniform = ref.continuity_rate(x, zero, np.full(len(x), const.RHO0), m, phase, const.H,
+                                  ref.wendland_c2_dwdr, 1e-4, *box)
+    assert np.all(uniform == 0.0)
+
+
+def _tracking_error(periodic_box, const, dt):
+    """Largest |change of the continuity density - change of the summation density| over
+    1 ms of a disordered periodic box at Mach 0.4, relative to the largest change."""
+    sim = periodic_box(n=10, perturb=0.1, v_sigma=0.3, seed=3, mu=1e-3,
+                       eos=pf.Tait(rho0=const.RHO0, c=const.C, tension="full"),
+                       density="continuity", density_diffusion=0.0,
+                       integrator=pf.ModifiedVelocityVerlet(dt=dt))
+    sim.attach()
+    ps = sim.particles
+    box = _box(sim)
+    order = np.argsort(ps.id)
+    s0 = ref.summation_density(ps.x, ps.m, const.H, ref.wendland_c2_w, *box)[order]
+    c0 = ps.rho[order].copy()
+    sim.run(t_end=1e-3)
+    ps = sim.particles
+    order = np.argsort(ps.id)
+    s1 = ref.summation_density(ps.x, ps.m, const.H, ref.wendland_c2_w, *box)[order]
+    ds, dc = s1 - s0, ps.rho[order] - c0
+    return np.max(np.abs(dc - ds)) / np.max(np.abs(ds)), np.max(np.abs(ds))
+
+
+def test_tracks_the_summation_density_to_second_order_in_dt(periodic_box, const):
+    """Without diffusion the continuity equation is the time derivative of the summation
+    density, so the two change alike, and the difference is the time integration's error:
+    it falls 4x when dt is halved."""
+    e1, change = _tracking_error(periodic_box, const, 2e-5)
+    e2, _ = _tracking_error(periodic_box, const, 1e-5)
+    assert change > 0.1 * const.RHO0          # the box was compressed and stretched by 14 %
+    assert e1 < 0.004                          # measured 0.17 %
+    assert 3.0 < e1 / e2 < 5.0
+
+
+def test_a_box_at_rest_keeps_its_density(periodic_box, const):
+    sim = periodic_box(n=8, perturb=0.0, v_sigma=0.0, density="continuity",
+                       eos=pf.Tait(rho0=const.RHO0, c=const.C, tension="full"))
+    sim.run(n_steps=20)
+    f = sim.fluid_idx
+    assert np.all(sim.particles.rho[f] == const.RHO0)     # started at rho0 (it was unset)
+    assert np.max(np.abs(sim.particles.v)) < 1e-12
+
+
+def test_two_threads_bitwise_equal_to_one(slab, const):
+    if not pf.openmp_enabled():
+        pytest.skip("built without OpenMP")
+    runs = []
+    for n in (1, 2):
+        sim = _slab_sim(slab, const, n_threads=n)
+        sim.run(n_steps=60)
+        runs.append(sim)
+    p1, p2 = runs[0].particles, runs[1].particles
+    assert runs[0].nlist.n_builds > 2
+    assert np.array_equal(p1.id, p2.id)
+    for name in ("x", "v", "rho", "p"):
+        assert np.array_equal(getattr(p1, name), getattr(p2, name)), name
+
+
+def test_checkpoint_restart_is_bitwise(slab, const, tmp_path):
+    n = 25
+    full = _slab_sim(slab, const)
+    full.run(n_steps=2 * n)
+    first = _slab_sim(slab, const)
+    first.run(n_steps=n)
+    path = tmp_path / "c.h5"
+    save_checkpoint(path, first.get_state())
+    fresh = _slab_sim(slab, const)
+    fresh.set_state(load_checkpoint(path))
+    fresh.run(n_steps=n)
+    a, b = full.particles, fresh.particles
+    assert np.array_equal(a.id, b.id)
+    for name in ("x", "v", "rho", "p"):
+        assert np.array_equal(getattr(a, name), getattr(b, name)), name
+    f = full.fluid_idx
+    assert np.ptp(a.rho[f]) > 1.0            # the density did evolve
+
+
+def test_a_jump_changes_the_density_as_it_changes_the_summation(slab, const):
+    """A wall that moves particles without a velocity (a bounce-back) changes every
+    continuity density by exactly what it changes the summation density."""
+    sim = _slab_sim(slab, const)
+    sim.attach()
+    ps = sim.particles
+    f = sim.fluid_idx
+    box = _box(sim)
+    before = ref.summation_density(ps.x, ps.m, sim.h, ref.wendland_c2_w, *box)
+    rho_c = ps.rho.copy()
+    x_old = ps.x.copy()
+    rng = np.random.default_rng(5)
+    moved = rng.choice(f, 6, replace=False)
+    ps.x[moved] += 0.1 * const.DX * rng.standard_normal((6, 3))    # within the skin
+    sim._continuity_jumps(x_old)
+    after = ref.summation_density(ps.x, ps.m, sim.h, ref.wendland_c2_w, *box)
+    want = (after - before)[f]
+    assert np.count_nonzero(np.abs(want) > 1e-6) > 6        # the neighbours changed too
+    np.testing.assert_allclose((ps.rho - rho_c)[f], want, rtol=0, atol=1e-9 * const.RHO0)
+
+
+def test_each_density_model_runs_only_its_own_pass(periodic_box, const, monkeypatch):
+    """The summation density never calls the continuity pass; the continuity density
+    of a scene without walls never calls the fluid's summation pass."""
+    from pysph_frac import _core
+
+    calls = {"continuity_rate": 0, "summation_density_half": 0}
+    for name in calls:
+        fn = getattr(_core, name)
+
+        def counted(*a, _fn=fn, _name=name, **k):
+            calls[_name] += 1
+            return _fn(*a, **k)
+        monkeypatch.setattr(_core, name, counted)
+    periodic_box(n=8, v_sigma=0.1).run(n_steps=5)
+    assert calls == {"continuity_rate": 0, "summation_density_half": 6}
+    calls.update(continuity_rate=0, summation_density_half=0)
+    periodic_box(n=8, v_sigma=0.1, density="continuity").run(n_steps=5)
+    assert calls == {"continuity_rate": 5, "summation_density_half": 0}
+
+
+def test_bad_density_options_are_refused(periodic_box):
+    with pytest.raises(ParameterError, match="density: must be one of summation, continuity"):
+        periodic_box(n=6, density="sum")
+    with pytest.raises(ParameterError, match="density_diffusion"):
+        periodic_box(n=6, density="continuity", density_diffusion=-0.1)
