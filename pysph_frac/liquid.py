@@ -333,6 +333,20 @@ def compressibility(sim: Simulation, surface: float = SURFACE_THRESHOLD) -> dict
             "mach": vmax / sim.eos.c}
 
 
+def summation_reading(sim: Simulation, surface: float = SURFACE_THRESHOLD) -> dict[str, float]:
+    """:func:`compressibility` with the summation density (Eq 6) of the current
+    state in place of the particles' density (the same for a summation-density run)."""
+    ps, fl = sim.particles, sim.nlist.fluid
+    rho = ps.rho.copy()
+    _core.summation_density(ps.x, ps.m, fl.query, fl.offsets, fl.nbrs, sim.ckernel,
+                            sim.domain.cbox, rho, None, True, sim.n_threads)
+    saved, ps.rho = ps.rho, rho
+    try:
+        return compressibility(sim, surface)
+    finally:
+        ps.rho = saved
+
+
 class CompressibilityMonitor(Reporter):
     """Samples :func:`compressibility` every ``every_time`` [s] of simulated time.
 
@@ -345,7 +359,9 @@ class CompressibilityMonitor(Reporter):
     """
 
     FIELDS = ("t", "mach", "p99_compression", "p99_interior", "median_interior",
-              "interior_fraction", "p99_all", "median_all", "p99_dilation_interior")
+              "interior_fraction", "p99_all", "median_all", "p99_dilation_interior",
+              "p99_interior_summation", "p99_compression_summation",
+              "p99_dilation_interior_summation")
     #: the columns of a checkpoint that stores no field count (before the dilation);
     #: new fields are only ever appended
     FIELDS_UNNAMED = FIELDS[:8]
@@ -366,6 +382,12 @@ class CompressibilityMonitor(Reporter):
     def report(self, sim: Simulation) -> None:
         c = compressibility(sim)
         c["t"] = sim.time
+        # the *_summation columns read the summation density (Eq 6) of the same state:
+        # with the continuity density they show the voids and clusters of the
+        # particles' arrangement, which a density that never sees a jump may hide
+        cs = summation_reading(sim) if getattr(sim, "density", "") == "continuity" else c
+        for k in ("p99_interior", "p99_compression", "p99_dilation_interior"):
+            c[f"{k}_summation"] = cs[k]
         self.rows.append([float(c[k]) for k in self.FIELDS])
         self.out_dir.mkdir(parents=True, exist_ok=True)
         with atomic_write(self.out_dir / "compressibility.csv") as f:

@@ -631,6 +631,30 @@ def test_compressibility_monitor_writes_its_samples(tmp_path):
     assert all(math.isnan(r[-1]) for r in older.rows)
     assert older.aggregate(sim)["max_mach"] == agg["max_mach"]
     assert older.aggregate(sim)["max_p99_dilation_interior"] is None
+    # the summation reading is the state's own with the summation density
+    for k in ("p99_interior", "p99_compression", "p99_dilation_interior"):
+        assert agg[f"max_{k}_summation"] == agg[f"max_{k}"]
+
+
+def test_the_monitor_reads_the_summation_density_beside_the_continuity_density(tmp_path):
+    """With the continuity density the *_summation columns are the summation density's
+    statistics of the same state (liquid.summation_reading), which differ."""
+    import json
+
+    from pysph_frac.liquid import compressibility, summation_reading
+
+    d = _tiny(t_end=2e-3).raw
+    d["output"] = {"vtu_every": 0.0, "dir": str(tmp_path / "o")}
+    d["analysis"] = {"compressibility_every": 1e-3}
+    d["density"] = {"model": "continuity"}
+    sc = scene_from_dict(d)
+    sim, reps = sc.build(threads=1, progress=False)
+    sim.run(t_end=sc.t_end)
+    agg = json.loads((tmp_path / "o" / "compressibility.json").read_text())
+    assert agg["max_p99_compression_summation"] != agg["max_p99_compression"]
+    now, read = compressibility(sim), summation_reading(sim)
+    assert read["p99_compression"] != now["p99_compression"]
+    assert compressibility(sim) == now            # the state is left as it was
 
 
 @pytest.mark.parametrize("phi", [0.0, 30.0, 60.0])
