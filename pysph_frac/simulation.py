@@ -160,6 +160,7 @@ class Simulation:
         self.density = density
         self.density_diffusion = float(density_diffusion)
         self._drho: np.ndarray | None = None   # D rho/Dt over the last step [kg/m^3/s]
+        self._rho_scratch: np.ndarray | None = None   # the walls' summation, continuity
         self._step_dt: float | None = None       # dt of the step in progress [s]
         self.particles = particles
         self.domain = domain
@@ -324,7 +325,12 @@ class Simulation:
         # with the continuity density the fluid's summation is needed only for the
         # wall's phase densities, and written to a scratch copy
         if nl.half is not None and (wants_phase or not continuity):
-            rho_out = ps.rho.copy() if continuity else ps.rho
+            rho_out = ps.rho
+            if continuity:     # a scratch copy, whose solid rows the phase pass reads
+                if self._rho_scratch is None or len(self._rho_scratch) != len(ps):
+                    self._rho_scratch = np.empty(len(ps))
+                rho_out = self._rho_scratch
+                rho_out[:] = ps.rho
             phase = None
             if wants_phase:
                 n = len(ps)
@@ -363,13 +369,14 @@ class Simulation:
                               self._drho, self.n_threads)
         ps.rho[fl.query] += dt * self._drho[fl.query]
 
-    def _continuity_jumps(self, x_old: np.ndarray) -> None:
+    def _continuity_jumps(self, x_old: np.ndarray, moved_mask: np.ndarray) -> None:
         """A wall that moves fluid particles without a velocity (a bounce-back) changes
         the continuity density as it changes the summation density: the moved particle
-        and each fluid neighbour take the change of W between the old and the new
-        positions (each pair once).  The next pressure sees it, as with Eq 6."""
+        (``moved_mask``, per particle) and each fluid neighbour take the change of W
+        between the old positions ``x_old`` and the new ones (each pair once).  The
+        next pressure sees it, as with Eq 6."""
         ps, fl = self.particles, self.nlist.fluid
-        moved = np.flatnonzero(np.any(ps.x[fl.query] != x_old[fl.query], axis=1))
+        moved = np.flatnonzero(moved_mask[fl.query])
         if len(moved) == 0:
             return
         k0, k1 = fl.offsets[moved], fl.offsets[moved + 1]
@@ -382,9 +389,7 @@ class Simulation:
         r_old = np.linalg.norm(box.minimum_image(x_old[i] - x_old[j]), axis=1)
         dw = self.ckernel.w(r_new) - self.ckernel.w(r_old)
         np.add.at(ps.rho, i, ps.m[j] * dw)
-        was_moved = np.zeros(len(ps), dtype=bool)
-        was_moved[fl.query[moved]] = True
-        other = (ps.phase[j] == FLUID) & ~was_moved[j]     # a moved j sums its own row
+        other = (ps.phase[j] == FLUID) & ~moved_mask[j]     # a moved j sums its own row
         np.add.at(ps.rho, j[other], ps.m[i[other]] * dw[other])
 
     def _bulk_tension_pressure(self) -> None:
@@ -447,14 +452,16 @@ class Simulation:
         jumps = self.density == "continuity" and len(sl.query) > 0
         x_before = ps.x.copy() if (reuse or jumps) else None
         self.wall.apply(self)
-        if jumps and ps.x.shape == x_before.shape:
-            self._continuity_jumps(x_before)
+        # which particles the wall moved (one comparison, for both uses below)
+        moved = (np.any(ps.x != x_before, axis=1)
+                 if x_before is not None and ps.x.shape == x_before.shape else None)
+        if jumps and moved is not None:
+            self._continuity_jumps(x_before, moved)
         if extrapolate:
-            if reuse and ps.x.shape == x_before.shape:
-                moved = np.any(ps.x != x_before, axis=1).view(np.uint8)
+            if reuse and moved is not None:
                 _core.wall_velocity(ps.x, ps.vest, ps.v, sl.query, sl.offsets, sl.nbrs,
                                     self.ckernel, self.domain.cbox, self.n_threads,
-                                    self._solid_w, moved)
+                                    self._solid_w, moved.view(np.uint8))
             else:
                 _core.wall_velocity(ps.x, ps.vest, ps.v, sl.query, sl.offsets, sl.nbrs,
                                     self.ckernel, self.domain.cbox, self.n_threads)

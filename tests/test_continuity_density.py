@@ -213,7 +213,7 @@ def test_a_jump_changes_the_density_as_it_changes_the_summation(slab, const):
     rng = np.random.default_rng(5)
     moved = rng.choice(f, 6, replace=False)
     ps.x[moved] += 0.1 * const.DX * rng.standard_normal((6, 3))    # within the skin
-    sim._continuity_jumps(x_old)
+    sim._continuity_jumps(x_old, np.any(ps.x != x_old, axis=1))
     after = ref.summation_density(ps.x, ps.m, sim.h, ref.wendland_c2_w, *box)
     want = (after - before)[f]
     assert np.count_nonzero(np.abs(want) > 1e-6) > 6        # the neighbours changed too
