@@ -92,6 +92,10 @@ def height_field(spec: FractureSpec, dx: float, z_span: tuple[float, float]) -> 
     iz0 = int(math.floor((0.0 - z_span[0]) / f.spacing))
     if 0 <= iz0 < f.z.shape[0]:
         f.z[iz0:, :] = f.z[iz0, :]
+    # both generators tile along the flow; outside z_span the walls (the overhang above
+    # the insertion plane, the tail below the outlet) must carry the edge profiles,
+    # not the relief of the other end wrapped round
+    f.periodic_y = False
     return f
 
 

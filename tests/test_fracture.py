@@ -842,6 +842,46 @@ def test_continuity_density_needs_walls_over_the_inlet():
     assert without < -0.02
 
 
+@pytest.mark.parametrize("generator", ["spectral", "diamond_square"])
+def test_walls_beyond_the_relief_carry_its_edge_profiles(generator):
+    """The walls above the insertion plane (the overhang) carry the buffer's flat
+    profile, the relief at z = 0, and the walls below the outlet plane (the tail) the
+    relief's profile at z = -L.  Both generators tile along the flow; the relief of the
+    other end wrapped round there once put a wall step 0.4 mm above the inserted layers,
+    which the continuity density read as a stretch of the fluid passing under it (down
+    to -8 % in the held zone of a rough stable case)."""
+    base = _tiny(rough=True)
+    cfg = dict(base.config, density={"model": "continuity"},
+               fracture=dict(base.config["fracture"], generator=generator))
+    sc = scene_from_dict(cfg)
+    ps = sc.particles()
+    sol = ps.x[ps.phase == SOLID]
+    field, dx, top, length = sc.fracture["field"], 4e-4, sc.fracture["z_top"], 6e-3
+    layer = np.round(sol[:, 2] / dx - 0.5).astype(int)
+    col = np.round(sol[:, 0] / dx - 0.5).astype(int)
+    xs = (np.arange(col.max() + 1) + 0.5) * dx
+
+    def lower_wall_top(k):
+        """Per column, the highest solid of wall 0 (below the widest gap) in layer k."""
+        out = []
+        for c in range(len(xs)):
+            y = np.sort(sol[(layer == k) & (col == c), 1])
+            out.append(y[np.argmax(np.diff(y))])
+        return np.array(out)
+
+    def expected(z):
+        return (np.ceil(field(xs, np.full(len(xs), z)) / dx - 0.5 - 1e-9) - 0.5) * dx
+
+    over = np.unique(layer[sol[:, 2] > top])
+    tail = np.unique(layer[sol[:, 2] < -length])
+    assert len(over) and len(tail)
+    assert not np.allclose(expected(0.0), expected(-length))   # the ends differ
+    for k in over:
+        assert np.allclose(lower_wall_top(k), expected(0.0)), k
+    for k in tail:
+        assert np.allclose(lower_wall_top(k), expected(-length)), k
+
+
 def test_the_walls_overhang_the_inlet_with_the_continuity_density():
     """With the continuity density the walls go on h (rounded up to dx) above the
     insertion plane; the fracture below, the inlet and every solid there are unchanged;
