@@ -73,9 +73,10 @@ class Resolution:
     dx [m], n_neighbours (h = n^(1/3) dx), c [m/s], rho0 [kg/m^3], mu_settle [Pa s]
     (relaxation viscosity of films and free drops), threads, the registry name of
     the pairwise-force shape (``force_model``) whose strengths are calibrated, and the
-    EOS's ``tension`` ("none" or "full", :class:`pysph_frac.eos.Tait`) and the
-    ``density`` model (``Simulation(density=...)``).  The defaults are the paper's
-    settings; :func:`resolution_of` gives a preset's.
+    EOS's ``tension`` ("none" or "full", :class:`pysph_frac.eos.Tait`), the
+    ``density`` model (``Simulation(density=...)``) and, with the continuity density,
+    its ``density_diffusion`` δ.  The defaults are the paper's settings;
+    :func:`resolution_of` gives a preset's.
     """
 
     dx: float = 2e-4
@@ -87,6 +88,7 @@ class Resolution:
     force_model: str = "shigorina2019"
     tension: str = "full"
     density: str = "summation"
+    density_diffusion: float = 0.1
 
     def force(self, s_ff: float, s_sf: float = 0.0) -> InteractionForce:
         """The calibrated force shape with strengths s_ff, s_sf [N]."""
@@ -137,7 +139,8 @@ def _sim(ps: ParticleSet, dom: Domain, res: Resolution, s_ff: float, s_sf: float
     return Simulation(ps, dom, WendlandC2(h=res.h), eos,
                       mu=res.mu_settle if mu is None else mu,
                       force=res.force(s_ff, s_sf), wall=wall,
-                      n_threads=res.threads, dx=res.dx, density=res.density)
+                      n_threads=res.threads, dx=res.dx, density=res.density,
+                      density_diffusion=res.density_diffusion)
 
 
 def _mean_err(vals: Sequence[float]) -> tuple[float, float]:

@@ -126,6 +126,9 @@ class Simulation:
         (2009), delta h_s c sum_j 2 (rho_j - rho_i) (x_ji . grad_i W_ij)/r^2 m_j/rho_j
         over the fluid neighbours, with h_s = h/2 the smoothing length of a support h
         [dimensionless, >= 0; 0.1 is the usual value]; only with ``"continuity"``.
+        It drives the cohesive fluid's equilibrium density structure at walls towards
+        uniform too, so a contact line grows a foot, faster for larger delta
+        (docs/liquid.md).
     """
 
     def __init__(

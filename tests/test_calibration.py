@@ -268,3 +268,14 @@ def test_protocol_scales_with_resolution():
     with pytest.raises(ValueError, match="t_anneal"):
         cal.measure_contact_angle(S_FF, S_SF, ref, volume_dx3=500.0, t_settle=0.1,
                                   t_anneal=0.2)
+
+
+def test_resolution_carries_the_density_model_and_its_diffusion():
+    """Every calibration run is built with the Resolution's density model and, for the
+    continuity density, its diffusion delta (the drops and films of the stable row's
+    settings are measured at delta = 0.02)."""
+    res = cal.Resolution(dx=4e-4, n_neighbours=90, c=14.0, force_model="smooth",
+                         density="continuity", density_diffusion=0.02, threads=1)
+    sim, _ = cal.sessile_sim(3.8e-4, 2.39e-4, res, 500, 100.0, mu=0.05)
+    assert sim.density == "continuity" and sim.density_diffusion == 0.02
+    assert cal.Resolution().density_diffusion == 0.1

@@ -146,7 +146,9 @@ _DENSITY = (
           "compresses or stretches the fluid", default="summation",
           kind="str", choices=("summation", "continuity")),
     Param("diffusion", "1", "with model = 'continuity': delta of the density diffusion "
-          "term (Molteni & Colagrossi 2009); 0: none", default=0.1, low=0.0),
+          "term (Molteni & Colagrossi 2009); 0: none.  It also flattens the cohesive "
+          "fluid's equilibrium density at walls, so a contact line grows a foot, the "
+          "faster the larger delta (docs/liquid.md)", default=0.1, low=0.0),
 )
 _GRAVITY = (Param("g", "m/s^2", "gravitational acceleration", default=(0.0, 0.0, 0.0),
                   kind="vec3"),)
