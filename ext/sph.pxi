@@ -769,9 +769,10 @@ cdef void continuity_row(int i, long long k0, long long k1, const double* x,
                          const double* v, const double* rho, const double* m,
                          const signed char* phase, const int* nb, const KernelC* kp,
                          const BoxC* box, double back, double dhc,
+                         const double* bf, double half_ic2,
                          double* out) noexcept nogil:
     cdef double d[3]
-    cdef double h2 = kp.h * kp.h, r2, fr, bj, s = 0.0, diff = 0.0
+    cdef double h2 = kp.h * kp.h, r2, fr, bj, s = 0.0, diff = 0.0, psi
     cdef double rhoi = rho[i]
     cdef long long k
     cdef int j, a
@@ -789,14 +790,22 @@ cdef void continuity_row(int i, long long k0, long long k1, const double* x,
         s += m[j] * fr * ((v[3 * i] - v[3 * j]) * d[0] + (v[3 * i + 1] - v[3 * j + 1]) * d[1]
                           + (v[3 * i + 2] - v[3 * j + 2]) * d[2])
         if phase[j] == 0:
-            diff += m[j] / rho[j] * (rhoi - rho[j]) * fr
+            psi = rhoi - rho[j]
+            if bf != NULL:
+                # less the difference the body forces hold at rest: grad P = rho b,
+                # rho_j - rho_i = (rho b)_ij . x_ji / c^2, x_ji = -d
+                psi = psi - half_ic2 * ((rhoi * bf[3 * i] + rho[j] * bf[3 * j]) * d[0]
+                                        + (rhoi * bf[3 * i + 1] + rho[j] * bf[3 * j + 1]) * d[1]
+                                        + (rhoi * bf[3 * i + 2] + rho[j] * bf[3 * j + 2]) * d[2])
+            diff += m[j] / rho[j] * psi * fr
     out[i] = s + 2.0 * dhc * diff
 
 
 def continuity_rate(double[:, ::1] x, double[:, ::1] v, double[::1] rho, double[::1] m,
                     signed char[::1] phase, int[::1] query, long long[::1] offs, int[::1] nb,
                     CKernel kernel, CBox box, double back, double delta_hc,
-                    double[::1] out, int n_threads=1):
+                    double[::1] out, int n_threads=1, double[:, ::1] body=None,
+                    double c2=0.0):
     """out[i] = D rho_i / Dt for the fluid rows (a gather over the full rows):
 
         sum_j m_j (v_i - v_j) . grad_i W(x_i - back v_i - x_j + back v_j)
@@ -806,7 +815,10 @@ def continuity_rate(double[:, ::1] x, double[:, ::1] v, double[::1] rho, double[
     velocity, and a solid does not move), and the pairs are taken where they were
     `back` seconds earlier (half a step: the midpoint rule); the second sum is the
     density diffusion of Molteni & Colagrossi (2009), delta_hc = delta h_s c [m^2/s]
-    (0: none)."""
+    (0: none).  With `body` (N, 3) [m/s^2], the non-pressure acceleration b that the
+    pressure balances at rest, and c2 = dP/drho [m^2/s^2], the diffused difference is
+    rho_j - rho_i - (rho_i b_i + rho_j b_j)/2 . x_ji / c2: what the body forces hold at
+    rest is not diffused (Fourtakas et al. 2019 for gravity)."""
     cdef Py_ssize_t nq = query.shape[0], q
     if nq == 0:
         return
@@ -820,7 +832,177 @@ def continuity_rate(double[:, ::1] x, double[:, ::1] v, double[::1] rho, double[
     cdef const int* nbp = &nb[0] if nb.shape[0] > 0 else NULL
     cdef const KernelC* kp = &kernel.k
     cdef double* op = &out[0]
+    cdef const double* bp = NULL
+    cdef double half_ic2 = 0.0
+    if body is not None and delta_hc > 0.0:
+        if body.shape[0] < x.shape[0] or not c2 > 0.0:
+            raise ValueError("continuity_rate: body needs one row per particle and c2 > 0")
+        bp = vec_ptr(body)
+        half_ic2 = 0.5 / c2
     with nogil:
         for q in prange(nq, num_threads=n_threads, schedule="static"):
             continuity_row(query[q], offs[q], offs[q + 1], xp, vp, rp, mp, php, nbp, kp,
-                           &box.b, back, delta_hc, op)
+                           &box.b, back, delta_hc, bp, half_ic2, op)
+
+
+cdef void body_row(int i, long long k0, long long k1, const double* x, const double* m,
+                   const signed char* phase, const int* nb, const KernelC* kp,
+                   const BoxC* box, const ForceC* fp, const double* g,
+                   double* out) noexcept nogil:
+    cdef double d[3]
+    cdef double h2 = kp.h * kp.h, r2, r, cf, rmin = 1e-12 * kp.h
+    cdef double ax = 0.0, ay = 0.0, az = 0.0, inv_mi = 1.0 / m[i]
+    cdef int pi = phase[i], j
+    cdef long long k
+    if fp != NULL:
+        for k in range(k0, k1):
+            j = nb[k]
+            r2 = pair_r2(x, i, j, box, d)
+            if r2 >= h2:
+                continue
+            r = sqrt(r2)
+            cf = fp.s[pi][phase[j]] * force_shape(fp, r, pi | phase[j]) \
+                / (r if r > rmin else rmin) * inv_mi
+            ax += cf * d[0]
+            ay += cf * d[1]
+            az += cf * d[2]
+    out[3 * i] = ax + g[0]
+    out[3 * i + 1] = ay + g[1]
+    out[3 * i + 2] = az + g[2]
+
+
+def body_acceleration(double[:, ::1] x, double[::1] m, signed char[::1] phase,
+                      int[::1] query, long long[::1] offs, int[::1] nb, CKernel kernel,
+                      CBox box, CForce force, g, double[:, ::1] out, int n_threads=1):
+    """out[i] = g + the pairwise-force acceleration of Eq 11 (fluid and solid
+    neighbours) for the rows in `query` [m/s^2]: the non-pressure acceleration that the
+    pressure balances in a liquid at rest (viscosity vanishes there).  force None:
+    g alone."""
+    cdef Py_ssize_t nq = query.shape[0], q
+    if nq == 0:
+        return
+    if out.shape[0] < x.shape[0]:
+        raise ValueError("body_acceleration: out needs one row per particle")
+    cdef double gg[3]
+    gg[0] = g[0]
+    gg[1] = g[1]
+    gg[2] = g[2]
+    cdef const ForceC* fp = NULL
+    if force is not None and force.f.kind != F_NONE:
+        fp = &force.f
+    cdef const double* xp = vec_ptr(x)
+    cdef const double* mp = sca_ptr(m)
+    cdef const signed char* php = &phase[0]
+    cdef const int* nbp = &nb[0] if nb.shape[0] > 0 else NULL
+    cdef const KernelC* kp = &kernel.k
+    cdef double* op = &out[0, 0]
+    with nogil:
+        for q in prange(nq, num_threads=n_threads, schedule="static"):
+            body_row(query[q], offs[q], offs[q + 1], xp, mp, php, nbp, kp, &box.b, fp, gg,
+                     op)
+
+
+cdef inline void body_pair(int i, int j, const AccelArgs* A, double r2, const double* d,
+                           double* G) noexcept nogil:
+    """The pairwise-force part of `pair_term`: a_i gets m_j G, a_j gets -m_i G."""
+    cdef double r = sqrt(r2), rmin = 1e-12 * A.kp.h
+    cdef int pi = A.phase[i], pj = A.phase[j]
+    cdef double gp = A.fp.s[pi][pj] * force_shape(A.fp, r, pi | pj) \
+        / (r if r > rmin else rmin) * (A.im[i] * A.im[j])
+    G[0] = gp * d[0]
+    G[1] = gp * d[1]
+    G[2] = gp * d[2]
+
+
+cdef void body_slab(int s, const HalfArgs* H, const AccelArgs* A) noexcept nogil:
+    """One slab's rows of `body_acceleration_half` (the loop of `accel_slab_t`)."""
+    cdef double h2 = A.kp.h * A.kp.h, r2, mi, mj, ax, ay, az
+    cdef double d[3]
+    cdef double G[3]
+    cdef double* acc = A.acc
+    cdef long long q, k
+    cdef int i, j
+    for q in range(H.srow[s], H.srow[s + 1]):
+        i = H.query[q]
+        mi = A.m[i]
+        ax = 0.0
+        ay = 0.0
+        az = 0.0
+        for k in range(H.hoffs[q], H.hoffs[q + 1]):
+            j = H.nb[k]
+            r2 = pair_r2(A.x, i, j, A.box, d)
+            if r2 >= h2:
+                continue
+            body_pair(i, j, A, r2, d, G)
+            mj = A.m[j]
+            ax += mj * G[0]
+            ay += mj * G[1]
+            az += mj * G[2]
+            if A.phase[j] == 0 and H.slab[j] <= s + 1:
+                acc[3 * j] -= mi * G[0]
+                acc[3 * j + 1] -= mi * G[1]
+                acc[3 * j + 2] -= mi * G[2]
+        acc[3 * i] += ax
+        acc[3 * i + 1] += ay
+        acc[3 * i + 2] += az
+    if s == H.nslab - 1:
+        for q in range(H.nwrap):
+            i = H.query[H.wrap_q[q]]
+            j = H.nb[H.wrap_k[q]]
+            r2 = pair_r2(A.x, i, j, A.box, d)
+            if r2 < h2:
+                body_pair(i, j, A, r2, d, G)
+                mi = A.m[i]
+                acc[3 * j] -= mi * G[0]
+                acc[3 * j + 1] -= mi * G[1]
+                acc[3 * j + 2] -= mi * G[2]
+
+
+def body_acceleration_half(double[:, ::1] x, double[::1] m, signed char[::1] phase,
+                           int[::1] query, long long[::1] hoffs, int[::1] hnb,
+                           int[::1] slab, long long[::1] slab_rows, long long[::1] wrap_k,
+                           long long[::1] wrap_q, CKernel kernel, CBox box, CForce force,
+                           g, double[:, ::1] out, int n_threads=1):
+    """`body_acceleration` over a half list: each fluid pair once, in the slab order of
+    `accelerations_half` (bitwise independent of the thread count)."""
+    cdef Py_ssize_t nq = query.shape[0], q, jj
+    if nq == 0:
+        return
+    if out.shape[0] < x.shape[0]:
+        raise ValueError("body_acceleration_half: out needs one row per particle")
+    cdef HalfArgs H = half_args(query, hoffs, hnb, slab, slab_rows, wrap_k, wrap_q)
+    cdef AccelArgs A
+    cdef bint do_pf = force is not None and force.f.kind != F_NONE
+    A.x = vec_ptr(x)
+    A.m = sca_ptr(m)
+    A.phase = &phase[0]
+    A.kp = &kernel.k
+    A.box = &box.b
+    A.fp = &force.f if do_pf else NULL
+    A.acc = &out[0, 0]
+    cdef Py_ssize_t n = m.shape[0]
+    im_arr = np.empty(n)
+    cdef double[::1] im = im_arr
+    A.im = &im[0]
+    cdef double g0 = g[0], g1 = g[1], g2 = g[2]
+    cdef double* op = &out[0, 0]
+    cdef int i, colour, t, ncol
+    with nogil:
+        for jj in prange(n, num_threads=n_threads, schedule="static"):
+            im[jj] = 1.0 / m[jj]
+        for q in prange(nq, num_threads=n_threads, schedule="static"):
+            i = H.query[q]
+            op[3 * i] = 0.0
+            op[3 * i + 1] = 0.0
+            op[3 * i + 2] = 0.0
+        if do_pf:
+            for colour in range(2):
+                ncol = (H.nslab - colour + 1) // 2
+                for t in prange(ncol, num_threads=n_threads, schedule="dynamic",
+                                chunksize=1):
+                    body_slab(2 * t + colour, &H, &A)
+        for q in prange(nq, num_threads=n_threads, schedule="static"):
+            i = H.query[q]
+            op[3 * i] = op[3 * i] + g0
+            op[3 * i + 1] = op[3 * i + 1] + g1
+            op[3 * i + 2] = op[3 * i + 2] + g2

@@ -11,8 +11,9 @@ machine slows every part alike):
   builds their insertions and removals force, at the window's mean build time);
 - each reporter (front tracker, weak-compressibility monitor, VTU frames, checkpoints,
   summary) and the health monitor;
-- the list builds, and the pair loops as a whole (the continuity density's pass and the
-  tensile-instability control's gather apart, when a scene declares them).
+- the list builds, and the pair loops as a whole (the continuity density's pass, the
+  balanced diffusion's body-force pass and the tensile-instability control's gather
+  apart, when a scene declares them).
 
 The terms inside the pair loops (viscosity, the pairwise force, gravity, and the
 wall's phase densities in the density pass) cannot be timed where they run; they are
@@ -97,6 +98,7 @@ def window_costs(scene, threads: int, start: float, window: float) -> dict:
                     "accelerations_half": "pair loops: momentum",
                     "accelerations": "pair loops: momentum",
                     "continuity_rate": "pair loops: continuity density",
+                    "body_acceleration": "pair loops: balanced diffusion's body forces",
                     "tensile_correction": "eos: tensile-instability control"}
         saved = {n: getattr(_core, n) for n in core_fns}
         for n, label in core_fns.items():

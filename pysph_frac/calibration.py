@@ -75,8 +75,8 @@ class Resolution:
     the pairwise-force shape (``force_model``) whose strengths are calibrated, and the
     EOS's ``tension`` ("none" or "full", :class:`pysph_frac.eos.Tait`), the
     ``density`` model (``Simulation(density=...)``) and, with the continuity density,
-    its ``density_diffusion`` δ.  The defaults are the paper's settings;
-    :func:`resolution_of` gives a preset's.
+    its ``density_diffusion`` δ and ``density_diffusion_form``.  The defaults are the
+    paper's settings; :func:`resolution_of` gives a preset's.
     """
 
     dx: float = 2e-4
@@ -89,6 +89,7 @@ class Resolution:
     tension: str = "full"
     density: str = "summation"
     density_diffusion: float = 0.1
+    density_diffusion_form: str = "balanced"
 
     def force(self, s_ff: float, s_sf: float = 0.0) -> InteractionForce:
         """The calibrated force shape with strengths s_ff, s_sf [N]."""
@@ -140,7 +141,8 @@ def _sim(ps: ParticleSet, dom: Domain, res: Resolution, s_ff: float, s_sf: float
                       mu=res.mu_settle if mu is None else mu,
                       force=res.force(s_ff, s_sf), wall=wall,
                       n_threads=res.threads, dx=res.dx, density=res.density,
-                      density_diffusion=res.density_diffusion)
+                      density_diffusion=res.density_diffusion,
+                      density_diffusion_form=res.density_diffusion_form)
 
 
 def _mean_err(vals: Sequence[float]) -> tuple[float, float]:

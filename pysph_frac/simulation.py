@@ -36,6 +36,8 @@ from .walls import NoWall, WallBoundary
 log = logging.getLogger(__name__)
 
 
+#: the forms of ``Simulation(density_diffusion_form=...)``
+DIFFUSION_FORMS = ("uniform", "balanced")
 #: the density models of ``Simulation(density=...)``
 DENSITY_MODELS = ("summation", "continuity")
 
@@ -126,9 +128,19 @@ class Simulation:
         (2009), delta h_s c sum_j 2 (rho_j - rho_i) (x_ji . grad_i W_ij)/r^2 m_j/rho_j
         over the fluid neighbours, with h_s = h/2 the smoothing length of a support h
         [dimensionless, >= 0; 0.1 is the usual value]; only with ``"continuity"``.
-        It drives the cohesive fluid's equilibrium density structure at walls towards
-        uniform too, so a contact line grows a foot, faster for larger delta
-        (docs/liquid.md).
+    density_diffusion_form : what the diffusion drives the density towards.
+        ``"uniform"``: the term above, towards a uniform density; it drives the
+        cohesive fluid's equilibrium density structure at walls towards uniform too,
+        so a contact line grows a foot, faster for larger delta (docs/liquid.md).
+        ``"balanced"``: the diffused difference is rho_j - rho_i - (rho_i b_i +
+        rho_j b_j)/2 . x_ji / c^2, with b = g + the pairwise-force acceleration (fluid
+        and solid neighbours), the non-pressure acceleration that the pressure
+        balances at rest (grad P = rho b): the density structure the body forces hold
+        is left alone and only the rest is diffused (Fourtakas et al. 2019 do this for
+        gravity), so the diffusion has a fixed point that is a mechanical equilibrium
+        and a contact line comes to rest (the default).  It costs one more pass over
+        the fluid pairs per step (1.2 x a step of a filled fracture), and sigma and
+        theta are the form's own (docs/liquid.md).
     """
 
     def __init__(
@@ -151,17 +163,24 @@ class Simulation:
         half_list: bool = True,
         density: str = "summation",
         density_diffusion: float = 0.1,
+        density_diffusion_form: str = "balanced",
     ) -> None:
         if mu < 0 or not math.isfinite(mu):
             raise ParameterError(f"mu: must be >= 0 Pa s, got {mu!r}")
         if density not in DENSITY_MODELS:
             raise ParameterError(f"density: must be one of {', '.join(DENSITY_MODELS)}, "
                                  f"got {density!r}")
+        if density_diffusion_form not in DIFFUSION_FORMS:
+            raise ParameterError("density_diffusion_form: must be one of "
+                                 f"{', '.join(DIFFUSION_FORMS)}, got "
+                                 f"{density_diffusion_form!r}")
         if not (density_diffusion >= 0 and math.isfinite(density_diffusion)):
             raise ParameterError("density_diffusion: must be a finite number >= 0, got "
                                  f"{density_diffusion!r}")
         self.density = density
         self.density_diffusion = float(density_diffusion)
+        self.density_diffusion_form = density_diffusion_form
+        self._body: np.ndarray | None = None     # g + pairwise acceleration [m/s^2]
         self._drho: np.ndarray | None = None   # D rho/Dt over the last step [kg/m^3/s]
         self._rho_scratch: np.ndarray | None = None   # the walls' summation, continuity
         self._step_dt: float | None = None       # dt of the step in progress [s]
@@ -206,7 +225,8 @@ class Simulation:
         """The physics this scene evaluates, for the run log and summary."""
         eff = [f"pressure ({self.eos.describe()})"]
         if self.density == "continuity":
-            eff.append(f"continuity density (diffusion delta={self.density_diffusion:g})")
+            eff.append(f"continuity density (diffusion delta={self.density_diffusion:g}, "
+                       f"{self.density_diffusion_form})")
         if self.mu > 0:
             eff.append(f"viscosity (Morris 1997, mu={self.mu:g} Pa s)")
         if self.force is not None:
@@ -367,9 +387,23 @@ class Simulation:
         if self._drho is None or len(self._drho) != n:
             self._drho = np.zeros(n)
         dhc = self.density_diffusion * 0.5 * self.h * self.eos.c
+        body = None
+        if dhc > 0 and self.density_diffusion_form != "uniform":
+            if self._body is None or len(self._body) != n:
+                self._body = np.zeros((n, 3))
+            body = self._body
+            half = self.nlist.half
+            if half is not None:
+                _core.body_acceleration_half(ps.x, ps.m, ps.phase, fl.query, *half.args(),
+                                             self.ckernel, self.domain.cbox, self.cforce,
+                                             self.gravity, body, self.n_threads)
+            else:
+                _core.body_acceleration(ps.x, ps.m, ps.phase, fl.query, fl.offsets,
+                                        fl.nbrs, self.ckernel, self.domain.cbox,
+                                        self.cforce, self.gravity, body, self.n_threads)
         _core.continuity_rate(ps.x, ps.v, ps.rho, ps.m, ps.phase, fl.query, fl.offsets,
                               fl.nbrs, self.ckernel, self.domain.cbox, 0.5 * dt, dhc,
-                              self._drho, self.n_threads)
+                              self._drho, self.n_threads, body, self.eos.c ** 2)
         ps.rho[fl.query] += dt * self._drho[fl.query]
 
     def _continuity_jumps(self, x_old: np.ndarray, moved_mask: np.ndarray) -> None:

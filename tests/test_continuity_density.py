@@ -34,7 +34,7 @@ def _slab_sim(slab, const, delta=0.1, **kw):
 def test_rate_equals_reference_with_walls_and_diffusion(slab, const):
     """One step's density change over dt is the reference rate with the velocities the
     particles moved with, at the pair positions of mid-step."""
-    sim = _slab_sim(slab, const)
+    sim = _slab_sim(slab, const, density_diffusion_form="uniform")
     sim.attach()
     ps = sim.particles
     f = sim.fluid_idx
@@ -61,6 +61,63 @@ def test_rate_equals_reference_with_walls_and_diffusion(slab, const):
     now = ref.continuity_rate(ps.x, ps.v, rho0, ps.m, ps.phase, sim.h, ref.wendland_c2_dwdr,
                               dhc, *_box(sim))[f]
     assert np.max(np.abs(now - want)) > 1e-6 * scale
+
+
+@pytest.mark.parametrize("half_list", [True, False])
+def test_balanced_rate_equals_reference(slab, const, half_list):
+    """The balanced diffusion: the reference rate with b = g + the pairwise
+    acceleration (fluid and solid neighbours) and c^2 = dP/drho at rho0, with b found
+    over the half list or over the full rows."""
+    sim = _slab_sim(slab, const, density_diffusion_form="balanced", half_list=half_list)
+    sim.attach()
+    ps = sim.particles
+    f = sim.fluid_idx
+    rng = np.random.default_rng(2)
+    ps.rho[f] = const.RHO0 * (1.0 + 0.02 * rng.standard_normal(len(f)))
+    rho0 = ps.rho.copy()
+    dt = 2e-5
+    sim._step_dt = dt
+    sim.update_density()
+    got = (ps.rho[f] - rho0[f]) / dt
+    dhc = 0.1 * 0.5 * sim.h * sim.eos.c
+    body = ref.pairwise_acceleration(ps.x, ps.m, ps.phase, sim.force.strength_matrix(),
+                                     sim.h, lambda r, h: sim.force.shape(r, h), *_box(sim))
+    body = body + np.asarray(const.G)
+    want = ref.continuity_rate(ps.x, ps.v, rho0, ps.m, ps.phase, sim.h, ref.wendland_c2_dwdr,
+                               dhc, *_box(sim), back=0.5 * dt, body=body,
+                               c2=sim.eos.c ** 2)[f]
+    scale = np.max(np.abs(want))
+    assert np.max(np.abs(got - want)) < 1e-8 * scale
+    uniform = ref.continuity_rate(ps.x, ps.v, rho0, ps.m, ps.phase, sim.h,
+                                  ref.wendland_c2_dwdr, dhc, *_box(sim), back=0.5 * dt)[f]
+    assert np.max(np.abs(uniform - want)) > 1e-3 * scale
+
+
+def test_balanced_diffusion_leaves_the_hydrostatic_column_alone(lattice, const):
+    """A block at rest under gravity with the hydrostatic density of a linear EOS
+    (d rho/dz = rho g/c^2: rho0 exp(g.x/c^2)), no neighbours above its top or below its
+    bottom: the uniform form moves density at the cut faces (its sum is one-sided
+    there); the balanced form (b = g) leaves every particle, edges included, to third
+    order in g h / c^2."""
+    n = 10
+    L = n * const.DX
+    x = lattice((n, n, n))
+    box = ([0.0] * 3, [L] * 3, [True, True, False])
+    g = np.array([0.0, 0.0, -9.81e3])            # strong, so the profile is not tiny
+    c = 10.0
+    rho = const.RHO0 * np.exp(x @ g / c ** 2)
+    zero = np.zeros_like(x)
+    m = np.full(len(x), const.MASS)
+    phase = np.zeros(len(x), dtype=int)
+    dhc = 0.05 * const.H * c
+    plain = ref.continuity_rate(x, zero, rho, m, phase, const.H, ref.wendland_c2_dwdr, dhc,
+                                *box)
+    bal = ref.continuity_rate(x, zero, rho, m, phase, const.H, ref.wendland_c2_dwdr, dhc,
+                              *box, body=np.broadcast_to(g, x.shape), c2=c ** 2)
+    edge = (x[:, 2] < const.H) | (x[:, 2] > L - const.H)
+    big = np.max(np.abs(plain[edge]))
+    assert big > 0.0
+    assert np.max(np.abs(bal)) < 5e-4 * big
 
 
 def _lattice_rate(lattice, const, grad_v):

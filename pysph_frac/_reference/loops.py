@@ -600,7 +600,7 @@ def pressure_acceleration(x, rho, p, m, phase, h, dwdr, lo=None, hi=None, period
 
 
 def continuity_rate(x, u, rho, m, phase, h, dwdr, delta_hc=0.0, lo=None, hi=None,
-                    periodic=None, back=0.0):
+                    periodic=None, back=0.0, body=None, c2=None):
     r"""Rate of the continuity density, for fluid particles (solid rows are zero).
 
     .. math:: \frac{D\rho_i}{Dt} = \sum_j m_j (\mathbf u_i - \mathbf u_j)\cdot
@@ -631,6 +631,13 @@ def continuity_rate(x, u, rho, m, phase, h, dwdr, delta_hc=0.0, lo=None, hi=None
     back : float
         Time (s) by which the fluid positions are taken back along u (half a step for the
         midpoint rule).
+    body : (N, 3) array_like, optional
+        The balanced form: the non-pressure acceleration :math:`\mathbf b` (m/s^2) that
+        the pressure balances at rest; the diffused difference becomes
+        :math:`\rho_j - \rho_i - \tfrac12(\rho_i \mathbf b_i + \rho_j \mathbf b_j)
+        \cdot \mathbf x_{ji} / c^2`.
+    c2 : float
+        :math:`dP/d\rho` (m^2/s^2), with ``body``.
 
     Returns
     -------
@@ -647,7 +654,11 @@ def continuity_rate(x, u, rho, m, phase, h, dwdr, delta_hc=0.0, lo=None, hi=None
     grad_w = _over_r(dwdr(r, h), r)[:, None] * rij
     terms = m[j] * np.einsum("ij,ij->i", u[i] - u[j], grad_w)
     fluid_j = phase[j] == FLUID
-    psi = 2.0 * (rho[j] - rho[i]) * _over_r(np.einsum("ij,ij->i", -rij, grad_w), r * r)
+    diff = rho[j] - rho[i]
+    if body is not None:
+        rb = rho[:, None] * np.asarray(body, dtype=np.float64)
+        diff = diff - 0.5 * np.einsum("ij,ij->i", rb[i] + rb[j], -rij) / c2
+    psi = 2.0 * diff * _over_r(np.einsum("ij,ij->i", -rij, grad_w), r * r)
     vol_j = np.zeros_like(psi)
     np.divide(m[j], rho[j], out=vol_j, where=fluid_j)
     terms = terms + delta_hc * psi * vol_j

@@ -227,6 +227,7 @@ class Scene:
             mu=c["viscosity"]["mu"],
             density=c["density"]["model"],
             density_diffusion=c["density"]["diffusion"],
+            density_diffusion_form=c["density"]["diffusion_form"],
             force=self.component("force"),
             gravity=gravity,
             wall=self.component("wall"),

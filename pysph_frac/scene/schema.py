@@ -146,9 +146,14 @@ _DENSITY = (
           "compresses or stretches the fluid", default="summation",
           kind="str", choices=("summation", "continuity")),
     Param("diffusion", "1", "with model = 'continuity': delta of the density diffusion "
-          "term (Molteni & Colagrossi 2009); 0: none.  It also flattens the cohesive "
-          "fluid's equilibrium density at walls, so a contact line grows a foot, the "
-          "faster the larger delta (docs/liquid.md)", default=0.1, low=0.0),
+          "term (Molteni & Colagrossi 2009); 0: none (the density then keeps what each "
+          "particle's start and compressions gave it)", default=0.1, low=0.0),
+    Param("diffusion_form", "", "what the diffusion drives the density towards: "
+          "'uniform' (Molteni & Colagrossi; at walls it flattens the density the "
+          "cohesion holds, so a contact line grows a foot) or 'balanced': the density "
+          "that gravity and the pair force hold at rest (grad P = rho b) is not "
+          "diffused, so drops come to rest; one more pass over the fluid per step",
+          default="balanced", kind="str", choices=("uniform", "balanced")),
 )
 _GRAVITY = (Param("g", "m/s^2", "gravitational acceleration", default=(0.0, 0.0, 0.0),
                   kind="vec3"),)
