@@ -99,6 +99,7 @@ def window_costs(scene, threads: int, start: float, window: float) -> dict:
                     "accelerations": "pair loops: momentum",
                     "continuity_rate": "pair loops: continuity density",
                     "body_acceleration": "pair loops: balanced diffusion's body forces",
+                    "body_acceleration_half": "pair loops: balanced diffusion's body forces",
                     "tensile_correction": "eos: tensile-instability control"}
         saved = {n: getattr(_core, n) for n in core_fns}
         for n, label in core_fns.items():

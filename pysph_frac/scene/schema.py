@@ -24,6 +24,7 @@ import numpy as np
 from ..geometry.lattice import box_lattice, sphere_lattice
 from ..health import HealthMonitor
 from ..params import Param
+from ..simulation import DENSITY_MODELS, DIFFUSION_FORMS
 from ..sources import FEEDS
 
 #: Verlet skin as a fraction of h (matches VerletNeighbours' default).
@@ -144,7 +145,7 @@ _DENSITY = (
           "a cut support reads a deficit); 'continuity': rho integrated from "
           "D rho/Dt = sum_j m_j (v_i - v_j) . grad W_ij, which changes only where the flow "
           "compresses or stretches the fluid", default="summation",
-          kind="str", choices=("summation", "continuity")),
+          kind="str", choices=DENSITY_MODELS),
     Param("diffusion", "1", "with model = 'continuity': delta of the density diffusion "
           "term (Molteni & Colagrossi 2009); 0: none (the density then keeps what each "
           "particle's start and compressions gave it)", default=0.1, low=0.0),
@@ -153,7 +154,7 @@ _DENSITY = (
           "cohesion holds, so a contact line grows a foot) or 'balanced': the density "
           "that gravity and the pair force hold at rest (grad P = rho b) is not "
           "diffused, so drops come to rest; one more pass over the fluid per step",
-          default="balanced", kind="str", choices=("uniform", "balanced")),
+          default="balanced", kind="str", choices=DIFFUSION_FORMS),
 )
 _GRAVITY = (Param("g", "m/s^2", "gravitational acceleration", default=(0.0, 0.0, 0.0),
                   kind="vec3"),)
