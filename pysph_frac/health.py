@@ -70,6 +70,12 @@ class HealthStop(RuntimeError):
     def __init__(self, condition: str, message: str) -> None:
         super().__init__(message)
         self.condition = condition
+        self.message = message
+
+    def __reduce__(self) -> tuple[type, tuple[str, str]]:
+        # rebuilt from its own arguments when unpickled (a sweep worker's error crosses
+        # processes; the default rebuilds from the message alone and fails)
+        return type(self), (self.condition, self.message)
 
 
 def _action(name: str) -> Param:

@@ -488,6 +488,42 @@ def test_parallel_jobs_run_real_cases_like_the_serial_sweep(tmp_path, caplog):
         run_sweep(sw, tmp_path / "x", 1, jobs=0)
 
 
+def test_the_errors_a_case_can_raise_cross_processes():
+    """A case run by a --jobs worker reports its failure through pickling: each of the
+    package's errors comes back with its message and its fields."""
+    import pickle
+
+    from pysph_frac.health import HealthStop
+    from pysph_frac.io.lock import FolderLocked
+    from pysph_frac.scene.schema import SceneError
+
+    for e in (SweepError("case", ["a", "b"]), SceneError("s.toml", ["eos.c: must be > 0"]),
+              HealthStop("mach", "v_max/c = 0.9"), FolderLocked(Path("out"), 12, "host")):
+        back = pickle.loads(pickle.dumps(e))
+        assert type(back) is type(e) and str(back) == str(e) and vars(back) == vars(e)
+
+
+def test_a_failed_parallel_case_leaves_the_others_running(tmp_path, caplog):
+    """--jobs 2: a case that fails in its worker (here: its folder is held by a live run)
+    is reported with its own error, and the other case still runs to its done.json."""
+    pytest.importorskip("h5py")
+    from pysph_frac.io.lock import RunLock
+
+    (tmp_path / "tiny.toml").write_text(TINY_FRACTURE.replace("t_end = 0.0015", "t_end = 2e-4"))
+    (tmp_path / "sw.toml").write_text('base = "tiny.toml"\n[vary]\n"injection.Q" = [2e-6, 3e-6]\n'
+                                      '"fracture.roughness" = ["smooth"]\n')
+    sw = load_sweep(tmp_path / "sw.toml")
+    out = tmp_path / "para"
+    held = out / "Q=2e-06_roughness=smooth"
+    held.mkdir(parents=True)
+    caplog.set_level(logging.ERROR, logger="pysph_frac")
+    with RunLock(held):
+        status = run_sweep(sw, out, 1, jobs=2)
+    assert status == {"Q=2e-06_roughness=smooth": "failed", "Q=3e-06_roughness=smooth": "ran"}
+    assert (out / "Q=3e-06_roughness=smooth" / DONE).exists()
+    assert "in use by a live run" in caplog.text and "BrokenProcessPool" not in caplog.text
+
+
 def test_a_parallel_case_is_done_when_it_ends(tmp_path):
     """--jobs 2: a short case started beside a long one gets its done.json when it ends,
     not after the long one (a sweep stopped meanwhile would have run it again)."""

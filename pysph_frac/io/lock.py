@@ -27,7 +27,12 @@ class FolderLocked(RuntimeError):
     def __init__(self, folder: Path, pid: int, host: str) -> None:
         super().__init__(f"{folder} is in use by a live run (PID {pid} on {host}); wait for "
                          "it to finish, stop it, or use another output folder")
-        self.pid, self.host = pid, host
+        self.folder, self.pid, self.host = folder, pid, host
+
+    def __reduce__(self) -> tuple[type, tuple[Path, int, str]]:
+        # rebuilt from its own arguments when unpickled (a sweep worker's error crosses
+        # processes; the default rebuilds from the message alone and fails)
+        return type(self), (self.folder, self.pid, self.host)
 
 
 def _alive(pid: int) -> bool:

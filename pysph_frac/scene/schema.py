@@ -43,6 +43,11 @@ class SceneError(ValueError):
         self.errors = list(errors)
         super().__init__("\n".join(f"{source}: {e}" for e in self.errors))
 
+    def __reduce__(self) -> tuple[type, tuple[str, list[str]]]:
+        # rebuilt from its own arguments when unpickled (a sweep worker's error crosses
+        # processes; the default rebuilds from the message alone and fails)
+        return type(self), (self.source, self.errors)
+
 
 # -- block shapes ------------------------------------------------------------------------------
 @dataclass(frozen=True)
