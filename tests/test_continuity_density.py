@@ -1,10 +1,12 @@
 """The continuity density (``Simulation(density="continuity")``).
 
 D rho_i/Dt = sum_j m_j (u_i - u_j) . grad_i W_ij, with u the extrapolated velocity of a
-fluid particle and the wall velocity of a solid, plus the density diffusion of Molteni &
-Colagrossi (2009).  Checked against the NumPy reference, against the analytic rate of
-linear velocity fields, against the summation density it is the time derivative of
-(second order in dt), and for thread independence and exact restarts.
+fluid particle and the wall velocity of a solid, plus a density diffusion (the uniform
+form of Molteni & Colagrossi 2009, or the balanced form).  Checked against the NumPy
+reference, against the analytic rate of linear velocity fields, against the summation
+density it is the time derivative of (second order in dt; in a periodic box and next to
+a wall), for a rest state that does not depend on the diffusion's strength, and for
+thread independence and exact restarts.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ import pytest
 
 import pysph_frac as pf
 import pysph_frac._reference as ref
+from pysph_frac.geometry import n_wall_layers, parallel_plates
 from pysph_frac.io.checkpoint import load_checkpoint, save_checkpoint
 from pysph_frac.params import ParameterError
 
@@ -302,3 +305,88 @@ def test_bad_density_options_are_refused(periodic_box):
         periodic_box(n=6, density="sum")
     with pytest.raises(ParameterError, match="density_diffusion"):
         periodic_box(n=6, density="continuity", density_diffusion=-0.1)
+
+
+def _fluid_densities_by_id(sim, h):
+    """(summation reading over all neighbours, state density) of the fluid, by id."""
+    ps = sim.particles
+    summ = ref.summation_density(ps.x, ps.m, h, ref.wendland_c2_w, *_box(sim))
+    f = sim.fluid_idx
+    o = np.argsort(ps.id[f])
+    return summ[f][o], ps.rho[f][o]
+
+
+def test_tracks_the_summation_density_next_to_a_wall(slab, const):
+    """Without diffusion the continuity density is the time derivative of the summation
+    over fluid and solid neighbours also next to a wall, under a free surface and with
+    the pair force on: the two change alike to the time integration's error (second
+    order in dt).  So a departure of the state from the summation reading comes from
+    the diffusion alone."""
+    errs = []
+    for dt in (2e-5, 1e-5):
+        sim = slab(nxy=10, n_fluid=6, perturb=0.1, v_sigma=0.3, seed=5, mu=1e-3,
+                   eos=pf.Tait(rho0=const.RHO0, c=const.C, tension="full"),
+                   force=pf.PairwiseForce2019(s_ff=const.S_FF, s_sf=const.S_SF),
+                   wall=pf.ProximityRatioWall(), gravity=const.G,
+                   density="continuity", density_diffusion=0.0,
+                   integrator=pf.ModifiedVelocityVerlet(dt=dt))
+        sim.attach()
+        ids0 = np.sort(sim.particles.id[sim.fluid_idx])
+        s0, c0 = _fluid_densities_by_id(sim, const.H)
+        sim.run(t_end=1e-3)
+        assert np.array_equal(np.sort(sim.particles.id[sim.fluid_idx]), ids0)
+        s1, c1 = _fluid_densities_by_id(sim, const.H)
+        ds, dc = s1 - s0, c1 - c0
+        errs.append(np.max(np.abs(dc - ds)) / np.max(np.abs(ds)))
+    assert np.max(np.abs(ds)) > 0.02 * const.RHO0
+    assert errs[0] < 0.002                     # measured 5.2e-4 (dt 2e-5), 1.3e-4 (1e-5)
+    assert 3.0 < errs[0] / errs[1] < 5.0
+
+
+def _wetted_channel_at_rest(delta, t_end):
+    """A lattice of 5 layers between two flat plates (the liquid settings of the reduced
+    fracture: dx = 0.4 mm, N = 90, c = 14 m/s, the smooth force at s_ff = 2.35e-4 N,
+    s_sf/s_ff = 0.6), at rest, run with the balanced diffusion δ to t_end.  Returns the
+    fluid's state density, summation reading and normal coordinate (by id) and the
+    largest speed."""
+    dx, nb, lat = 4e-4, 5, 11
+    h = pf.support_from_n(dx, 90.0)
+    b, L = nb * dx, lat * dx
+    layers = n_wall_layers(h, dx)
+    solid, lo, hi = parallel_plates([0, 0, 0], [L, L, b], dx, b, 2, layers, center=0.5 * b)
+    g = (np.arange(lat) + 0.5) * dx
+    x = np.stack(np.meshgrid(g, g, lo + (np.arange(nb) + 0.5) * dx, indexing="ij"),
+                 axis=-1).reshape(-1, 3)
+    m = 1000.0 * dx**3
+    ps = pf.ParticleSet.from_arrays(x, m, pf.FLUID, rho=1000.0)
+    ps.add(solid, m, pf.SOLID)
+    dom = pf.Domain([0, 0, lo - layers * dx - h], [L, L, hi + layers * dx + h],
+                    (True, True, False))
+    sim = pf.Simulation(ps, dom, pf.WendlandC2(h=h), pf.Tait(rho0=1000.0, c=14.0, tension="full"),
+                        mu=4.6e-3, force=pf.SmoothPairwiseForce(s_ff=2.35e-4, s_sf=1.41e-4),
+                        wall=pf.ProximityRatioWall(), n_threads=1, dx=dx,
+                        density="continuity", density_diffusion=delta,
+                        density_diffusion_form="balanced")
+    sim.run(t_end=t_end)
+    summ, rho = _fluid_densities_by_id(sim, h)
+    ps, f = sim.particles, sim.fluid_idx
+    z = ps.x[f][np.argsort(ps.id[f]), 2]
+    return rho, summ, (z - lo) / dx, float(np.max(np.abs(ps.v[f])))
+
+
+def test_the_balanced_rest_state_does_not_depend_on_the_diffusion_strength():
+    """δ sets how fast the balanced diffusion relaxes, not where it ends: a wetted
+    channel comes to the same rest state (densities and positions) at δ = 0.1 and 0.2.
+    In that state the layers next to the walls have moved, the state density is flat
+    across the aperture, and the summation reading departs from it by about 1 %: the
+    arrangement's layering, which the state density, moved by the diffusion without
+    moving particles, does not follow."""
+    r1, s1, z1, v1 = _wetted_channel_at_rest(0.1, 0.012)
+    r2, s2, z2, v2 = _wetted_channel_at_rest(0.2, 0.006)     # twice as fast: half the time
+    assert max(v1, v2) < 1e-4                                 # at rest (measured 9e-6)
+    moved = np.max(np.abs(z1 - (np.floor(z1) + 0.5)))
+    assert moved > 0.03                                       # layers shifted (0.053 dx)
+    assert np.max(np.abs(z1 - z2)) < 1e-3                     # dx; measured 3e-5
+    assert np.max(np.abs(r1 - r2)) < 1e-5 * 1000.0            # measured 1.2e-6 rho0
+    assert np.ptp(r1) < 1e-3 * 1000.0                         # flat: measured 5e-4 rho0
+    assert np.ptp(s1 / r1) > 0.01                             # measured 1.9 %
