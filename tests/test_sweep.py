@@ -524,6 +524,71 @@ def test_a_failed_parallel_case_leaves_the_others_running(tmp_path, caplog):
     assert "in use by a live run" in caplog.text and "BrokenProcessPool" not in caplog.text
 
 
+def _live_processes_in_group(pgid):
+    """PIDs of the processes of group ``pgid`` that are not zombies (Linux /proc)."""
+    live = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[2]) == pgid and fields[0] != "Z":
+            live.append(int(stat.parent.name))
+    return live
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs Linux /proc")
+@pytest.mark.parametrize("how", ["SIGTERM to the sweep", "Ctrl-C to the process group"])
+def test_a_stopped_parallel_sweep_stops_its_workers(tmp_path, how):
+    """--jobs 2 stopped by SIGTERM to the sweep's process (`kill`, a batch system) or by
+    Ctrl-C (SIGINT to the whole process group): the running cases end their step,
+    checkpoint and stop, the queued one does not start, no worker is left running, and
+    the command exits 130.  (With SIGTERM the workers used to run on, orphaned, through
+    the queue; with Ctrl-C they went on to the queued case.)"""
+    pytest.importorskip("h5py")
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    (tmp_path / "tiny.toml").write_text(TINY_FRACTURE.replace("t_end = 0.0015", "t_end = 0.05"))
+    (tmp_path / "sw.toml").write_text(
+        'base = "tiny.toml"\n[vary]\n"injection.Q" = [2e-6, 3e-6, 4e-6]\n'
+        '"fracture.roughness" = ["smooth"]\n')
+    out = tmp_path / "out"
+    names = [f"Q={q}_roughness=smooth" for q in ("2e-06", "3e-06", "4e-06")]
+    log = open(tmp_path / "sweep.log", "w")                   # noqa: SIM115 (closed below)
+    proc = subprocess.Popen([sys.executable, "-m", "pysph_frac", "sweep", "sw.toml", "--out",
+                             str(out), "--jobs", "2", "--threads", "1"], cwd=tmp_path,
+                            start_new_session=True, stdout=log, stderr=subprocess.STDOUT,
+                            env={**os.environ, "PYTHONPATH": str(REPO)})
+    try:
+        deadline = time.time() + 120
+        while time.time() < deadline and not all(
+                list((out / n).glob("checkpoint_*.h5")) for n in names[:2]):
+            time.sleep(0.2)
+        assert proc.poll() is None, (tmp_path / "sweep.log").read_text()
+        if how.startswith("SIGTERM"):
+            proc.send_signal(signal.SIGTERM)
+        else:
+            os.killpg(proc.pid, signal.SIGINT)
+        proc.wait(timeout=120)
+        assert proc.returncode == 130, (tmp_path / "sweep.log").read_text()
+        time.sleep(0.5)
+        assert _live_processes_in_group(proc.pid) == []     # no worker left running
+    finally:
+        log.close()
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+    for n in names[:2]:
+        assert list((out / n).glob("checkpoint_*.h5")) and not (out / n / DONE).exists()
+        assert not (out / n / ".pysph_frac.lock").exists()
+    assert not (out / names[2] / "run.log").exists()
+
+
 def test_a_parallel_case_is_done_when_it_ends(tmp_path):
     """--jobs 2: a short case started beside a long one gets its done.json when it ends,
     not after the long one (a sweep stopped meanwhile would have run it again)."""

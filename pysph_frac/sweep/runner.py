@@ -5,7 +5,9 @@ from __future__ import annotations
 import json
 import logging
 import os
+import signal
 import sys
+import threading
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -200,6 +202,53 @@ def _timed_run(runner: Runner, case: Case, d: Path, threads: int | None,
     return time.perf_counter() - t0
 
 
+#: set by the parent of a --jobs pool when the sweep is stopped (in a worker process)
+_STOP: Any = None
+
+
+def _worker_init(stop: Any) -> None:
+    """Set up a --jobs worker.  It ignores the terminal's Ctrl-C: the parent stops the
+    pool instead (``stop`` set, then one SIGTERM per worker), so a case always ends at a
+    step boundary with its checkpoint, however many times Ctrl-C is pressed."""
+    global _STOP
+    _STOP = stop
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _pool_run(runner: Runner, case: Case, d: Path, threads: int | None,
+              log_level: int | None) -> float:
+    """:func:`_timed_run` in a worker; a case taken after the sweep was stopped is not
+    started (the pool may have handed it over already)."""
+    if _STOP is not None and _STOP.is_set():
+        raise KeyboardInterrupt("the sweep was stopped before this case started")
+    return _timed_run(runner, case, d, threads, log_level)
+
+
+def _signal_workers(sig: int) -> None:
+    import multiprocessing as mp
+
+    for p in mp.active_children():
+        try:
+            os.kill(p.pid, sig)  # type: ignore[arg-type]
+        except ProcessLookupError:
+            pass
+
+
+def _sigterm_as_interrupt() -> Any:
+    """In the main thread, over the default handler: SIGTERM raises KeyboardInterrupt,
+    so that a sweep stopped by ``kill`` or a batch system stops its workers too (by
+    default the parent dies at once and the workers run on through the queue).
+    Returns the handler to restore, or None."""
+    if (threading.current_thread() is not threading.main_thread()
+            or signal.getsignal(signal.SIGTERM) is not signal.SIG_DFL):
+        return None
+
+    def handler(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt(signal.Signals(signum).name)
+
+    return signal.signal(signal.SIGTERM, handler)
+
+
 def run_sweep(sw: Sweep, out: str | os.PathLike[str], threads: int | None = None, *,
               dry_run: bool = False, report_only: bool = False, runner: Runner | None = None,
               validate: Validator | None = None,
@@ -352,13 +401,34 @@ def run_sweep(sw: Sweep, out: str | os.PathLike[str], threads: int | None = None
             threads = max(1, (os.cpu_count() or 1) // jobs)
         level = logging.getLogger("pysph_frac").getEffectiveLevel()
         # spawn, not fork: a forked OpenMP runtime can hang in the child
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as ex:
-            futs = {ex.submit(_timed_run, runner, c, d, threads, level): (i, c, d)
+        ctx = mp.get_context("spawn")
+        stop = ctx.Event()
+        ex = ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_worker_init,
+                                 initargs=(stop,))
+        old_term = _sigterm_as_interrupt()
+        try:
+            futs = {ex.submit(_pool_run, runner, c, d, threads, level): (i, c, d)
                     for i, c in todo for d in [start(i, c, f"queued ({jobs} at a time)")]}
             # each case is marked done as soon as it ends, not after the cases queued
             # before it: a sweep stopped meanwhile keeps it
             for f in as_completed(futs):
                 i, c, d = futs[f]
                 finish(i, c, d, outcome(f.result))
+        except KeyboardInterrupt:
+            # Ctrl-C or SIGTERM: no case starts any more, each running one ends its step,
+            # checkpoints and stops; a second interrupt cuts the running steps short
+            stop.set()
+            ex.shutdown(wait=False, cancel_futures=True)
+            _signal_workers(signal.SIGTERM)
+            try:
+                ex.shutdown(wait=True)
+            except KeyboardInterrupt:
+                _signal_workers(signal.SIGTERM)
+                ex.shutdown(wait=True)
+            raise
+        finally:
+            ex.shutdown(wait=True)
+            if old_term is not None:
+                signal.signal(signal.SIGTERM, old_term)
     assemble_tables(sw, out)
     return status
