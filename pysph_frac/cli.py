@@ -21,6 +21,7 @@ from typing import Any
 from . import registry
 from .health import HealthStop
 from .params import ParameterError
+from .simulation import DENSITY_MODELS, DIFFUSION_FORMS
 
 log = logging.getLogger("pysph_frac.cli")
 
@@ -115,6 +116,15 @@ def _parser() -> argparse.ArgumentParser:
     k.add_argument("--tension", choices=("none", "full"), default=None,
                    help="EOS tension (default: 'full' for shigorina2019, the paper's model; "
                    "'none' for every other shape, the liquid settings)")
+    k.add_argument("--density", choices=DENSITY_MODELS, default="summation",
+                   help="density model of the films and drops (default summation, Eq 6; "
+                   "'continuity' with its diffusion below, docs/liquid.md)")
+    k.add_argument("--density-diffusion", type=float, default=0.1, dest="density_diffusion",
+                   metavar="DELTA", help="with --density continuity: the diffusion's delta "
+                   "(default 0.1)")
+    k.add_argument("--diffusion-form", choices=DIFFUSION_FORMS, default="balanced",
+                   dest="diffusion_form", help="with --density continuity: the diffusion's "
+                   "form (default balanced)")
     k.add_argument("--ratios", type=str, default=None, metavar="Q1,Q2,...",
                    help="s_sf/s_ff of the sessile-drop sweep (default 0.7,0.8,0.9)")
     k.add_argument("--laplace", type=str, default="", metavar="R1,R2,...",
@@ -492,6 +502,8 @@ def _calibrate(args: argparse.Namespace) -> int:
                         ("n-neighbours", args.n_neighbours)):
             if not (v > 0 and math.isfinite(v)):
                 raise _InputError(f"--{name}: must be > 0, got {v}")
+        if not (args.density_diffusion >= 0 and math.isfinite(args.density_diffusion)):
+            raise _InputError(f"--density-diffusion: must be >= 0, got {args.density_diffusion}")
         if not 0.0 < args.theta < 180.0:
             raise _InputError(f"--theta: must be in (0, 180) deg, got {args.theta}")
         if args.force not in registry.names("force"):
@@ -517,7 +529,9 @@ def _calibrate(args: argparse.Namespace) -> int:
         return EXIT_INPUT
     tension = args.tension or ("full" if args.force == "shigorina2019" else "none")
     res = cal.Resolution(dx=args.dx, n_neighbours=args.n_neighbours, c=args.c,
-                         threads=args.threads, force_model=args.force, tension=tension)
+                         threads=args.threads, force_model=args.force, tension=tension,
+                         density=args.density, density_diffusion=args.density_diffusion,
+                         density_diffusion_form=args.diffusion_form)
     kw: dict[str, Any] = {}
     if args.quick:
         def t(x: float) -> float:

@@ -190,6 +190,7 @@ def test_cli_calibrate_bad_input():
     assert main(["calibrate", "--theta", "200"]) == 2
     assert main(["calibrate", "--ratios", "0.7,abc"]) == 2
     assert main(["calibrate", "--sigma", "-1"]) == 2
+    assert main(["calibrate", "--density-diffusion", "-0.1"]) == 2
 
 
 def test_cli_calibrate_writes_json(tmp_path, monkeypatch, capsys):
@@ -201,7 +202,9 @@ def test_cli_calibrate_writes_json(tmp_path, monkeypatch, capsys):
     seen = {}
 
     def fake(sigma, theta, res, **kw):
-        seen.update(sigma=sigma, theta=theta, dx=res.dx, c=res.c, n=res.n_neighbours, **kw)
+        seen.update(sigma=sigma, theta=theta, dx=res.dx, c=res.c, n=res.n_neighbours,
+                    density=(res.density, res.density_diffusion, res.density_diffusion_form),
+                    **kw)
         return cal.CalibrationResult(sigma, theta, res.dx, res.h, res.c, res.n_neighbours,
                                      1.5e-5, 1.1e-5, 1.5e-5, 1.07e-5, 0.072, 0.001, 65.5, 2.0,
                                      converged=True)
@@ -209,8 +212,10 @@ def test_cli_calibrate_writes_json(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(cal, "calibrate", fake)
     out = tmp_path / "sub" / "cal.json"
     rc = main(["calibrate", "--sigma", "0.05", "--theta", "70", "--dx", "1e-4", "--c", "5",
-               "--ratios", "0.6,0.7", "--laplace", "7,9", "--quick", "--out", str(out)])
+               "--ratios", "0.6,0.7", "--laplace", "7,9", "--quick", "--out", str(out),
+               "--density", "continuity", "--density-diffusion", "0.05"])
     assert rc == 0
+    assert seen["density"] == ("continuity", 0.05, "balanced")
     assert seen["sigma"] == 0.05 and seen["theta"] == 70 and seen["dx"] == 1e-4
     assert seen["c"] == 5 and seen["ratios"] == [0.6, 0.7] and seen["laplace_radii"] == [7, 9]
     assert seen["film_kw"]["seeds"] == (1,)
