@@ -738,6 +738,23 @@ WATER_GLASS_COARSE: dict[str, Any] = {
     "ratios": (0.55, 0.6, 0.65),
 }
 
+#: The same liquid with the continuity density (``density = "continuity"``, the balanced
+#: diffusion at delta = 0.1) and the full EOS tension at c = 14 m/s, dx = 4e-4 m: the
+#: model of the reduced sweep's stable row (examples/reduced_sweep_liquid.toml), which
+#: carries the suction of a filled rough fracture.  For filled fractures only: in drops
+#: and rivulets a few dx thick its full tension pairs the particles (docs/liquid.md).  sigma: Kirkwood-Buff films of 16 layers;
+#: jittered starts relax to the same film (the two seeds agree to round-off), so
+#: sigma_err is the change from 16 to 24 layers (0.0731 -> 0.0734 N/m).  theta:
+#: 2000-cell sessile drops without annealing (mu = 0.05 Pa s) at 0.2 s: 64.2 deg from a
+#: 100 deg start, 57.2 deg from a 35 deg start (docs/liquid.md).
+WATER_GLASS_COARSE_CONTINUITY: dict[str, Any] = {
+    "force": "smooth", "dx": 4e-4, "n_neighbours": 90.0, "c": 14.0, "tension": "full",
+    "density": "continuity", "density_diffusion": 0.1, "density_diffusion_form": "balanced",
+    "s_ff": 2.35e-4, "s_sf": 1.41e-4,
+    "sigma": 0.0731, "sigma_err": 0.0003, "theta": 60.7, "theta_err": 3.5,
+    "ratios": (0.55, 0.6, 0.65),
+}
+
 #: The paper's settings: Eq 11 (``force = "shigorina2019"``) with N = 40 (h = 3.42 dx),
 #: c = 2.5 m/s, at dx = 2e-4 m (annealed contact-angle protocol, fresh 3000-cell drop).
 #: Kept for comparison with the paper: this fluid has a yield stress of tens of Pa
@@ -763,5 +780,8 @@ def resolution_of(preset: dict[str, Any], **kw: Any) -> Resolution:
     """The calibration :class:`Resolution` a preset was calibrated at (``kw`` overrides)."""
     args = {"dx": preset["dx"], "n_neighbours": preset["n_neighbours"], "c": preset["c"],
             "force_model": preset["force"], "tension": preset["tension"]}
+    for k in ("density", "density_diffusion", "density_diffusion_form"):
+        if k in preset:
+            args[k] = preset[k]
     args.update(kw)
     return Resolution(**args)

@@ -42,6 +42,32 @@ def test_presets_name_their_settings():
     assert PAPER["force"] == "shigorina2019" and PAPER["n_neighbours"] == 40.0
 
 
+def test_the_liquid_sweep_s_stable_row_runs_the_continuity_preset():
+    """The stable row of examples/reduced_sweep_liquid.toml runs the continuity density
+    with the strengths and settings of WATER_GLASS_COARSE_CONTINUITY, and the preset's
+    Resolution carries its density model."""
+    from pathlib import Path
+
+    from pysph_frac.sweep import load_sweep
+
+    path = Path(__file__).resolve().parents[1] / "examples" / "reduced_sweep_liquid.toml"
+    if not path.exists():
+        pytest.skip("examples/ not available")
+    p = cal.WATER_GLASS_COARSE_CONTINUITY
+    res = cal.resolution_of(p)
+    assert (res.density, res.density_diffusion, res.density_diffusion_form) == (
+        "continuity", 0.1, "balanced")
+    stable = [c for c in load_sweep(path).cases if c.values["injection.Q"] == 8.1e-5]
+    assert len(stable) == 6
+    for case in stable:
+        o = case.overrides
+        assert o["density.model"] == p["density"] and o["eos.tension"] == p["tension"]
+        assert o["density.diffusion"] == p["density_diffusion"]
+        assert o["density.diffusion_form"] == p["density_diffusion_form"]
+        assert o["force.s_ff"] == p["s_ff"] and o["force.s_sf"] == p["s_sf"]
+        assert o["eos.c"] == p["c"]
+
+
 def test_liquid_example_scene_uses_the_preset():
     from pathlib import Path
 
