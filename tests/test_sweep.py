@@ -562,7 +562,10 @@ def test_a_stopped_parallel_sweep_stops_its_workers(tmp_path, how):
     proc = subprocess.Popen([sys.executable, "-m", "pysph_frac", "sweep", "sw.toml", "--out",
                              str(out), "--jobs", "2", "--threads", "1"], cwd=tmp_path,
                             start_new_session=True, stdout=log, stderr=subprocess.STDOUT,
-                            env={**os.environ, "PYTHONPATH": str(REPO)})
+                            env={**os.environ, "PYTHONPATH": str(REPO)},
+                            # a test run in the background inherits an ignored SIGINT,
+                            # which Python then keeps: give the sweep the terminal's
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         deadline = time.time() + 120
         while time.time() < deadline and not all(
