@@ -742,9 +742,10 @@ WATER_GLASS_COARSE: dict[str, Any] = {
 #: diffusion at delta = 0.1) and the full EOS tension at c = 14 m/s, dx = 4e-4 m: the
 #: model of the reduced sweep's stable row (examples/reduced_sweep_liquid.toml), which
 #: carries the suction of a filled rough fracture.  For filled fractures only: in drops
-#: and rivulets a few dx thick its full tension pairs the particles (docs/liquid.md).  sigma: Kirkwood-Buff films of 16 layers;
-#: jittered starts relax to the same film (the two seeds agree to round-off), so
-#: sigma_err is the change from 16 to 24 layers (0.0731 -> 0.0734 N/m).  theta:
+#: and rivulets a few dx thick its full tension pairs the particles (docs/liquid.md).
+#: sigma: Kirkwood-Buff films of 16 layers; jittered starts relax to the same film (the
+#: two seeds agree to round-off), so sigma_err is the change from 16 to 24 layers
+#: (0.0731 -> 0.0734 N/m).  theta:
 #: 2000-cell sessile drops without annealing (mu = 0.05 Pa s) at 0.2 s: 64.2 deg from a
 #: 100 deg start, 57.2 deg from a 35 deg start (docs/liquid.md).
 WATER_GLASS_COARSE_CONTINUITY: dict[str, Any] = {

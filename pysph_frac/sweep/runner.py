@@ -208,8 +208,9 @@ _STOP: Any = None
 
 def _worker_init(stop: Any) -> None:
     """Set up a --jobs worker.  It ignores the terminal's Ctrl-C: the parent stops the
-    pool instead (``stop`` set, then one SIGTERM per worker), so a case always ends at a
-    step boundary with its checkpoint, however many times Ctrl-C is pressed."""
+    pool instead (``stop`` set, then one SIGTERM per worker), so a case ends at a step
+    boundary with its checkpoint; a second interrupt of the parent sends a second
+    SIGTERM, which cuts the step short, as a second Ctrl-C does in a single run."""
     global _STOP
     _STOP = stop
     signal.signal(signal.SIGINT, signal.SIG_IGN)
