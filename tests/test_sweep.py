@@ -552,6 +552,8 @@ def test_a_stopped_parallel_sweep_stops_its_workers(tmp_path, how):
     import sys
     import time
 
+    from _child import child_env
+
     (tmp_path / "tiny.toml").write_text(TINY_FRACTURE.replace("t_end = 0.0015", "t_end = 0.05"))
     (tmp_path / "sw.toml").write_text(
         'base = "tiny.toml"\n[vary]\n"injection.Q" = [2e-6, 3e-6, 4e-6]\n'
@@ -562,7 +564,7 @@ def test_a_stopped_parallel_sweep_stops_its_workers(tmp_path, how):
     proc = subprocess.Popen([sys.executable, "-m", "pysph_frac", "sweep", "sw.toml", "--out",
                              str(out), "--jobs", "2", "--threads", "1"], cwd=tmp_path,
                             start_new_session=True, stdout=log, stderr=subprocess.STDOUT,
-                            env={**os.environ, "PYTHONPATH": str(REPO)},
+                            env=child_env(),
                             # a test run in the background inherits an ignored SIGINT,
                             # which Python then keeps: give the sweep the terminal's
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
