@@ -122,6 +122,14 @@ cdef inline double force_shape(const ForceC* f, double r, int sf) noexcept nogil
     return 0.0
 
 
+cdef inline double pair_force_over_r(const ForceC* f, int pi, int pj, double r,
+                                     double rmin) noexcept nogil:
+    """s_ij shape(r) / r of the pairwise force between phases pi and pj [N/m]; times
+    the pair's separation vector it is the force on the first particle.  r is floored
+    at rmin: a pair at r = 0 has a zero separation vector and gets a finite factor."""
+    return f.s[pi][pj] * force_shape(f, r, pi | pj) / (r if r > rmin else rmin)
+
+
 cdef class CKernel:
     """Compiled twin of a Kernel; built once by the Simulation at set-up."""
     cdef KernelC k

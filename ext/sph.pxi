@@ -237,8 +237,7 @@ cdef long long accel_row(int i, Py_ssize_t q, const AccelArgs* A) noexcept nogil
             # pairwise force (Eq 11): s_ij shape(r) r_ij / r, per unit mass of i
             # (r = 0 gives d = 0 and a finite cf: no contribution)
             pj = A.phase[j]
-            cf = A.fp.s[pi][pj] * force_shape(A.fp, r, pi | pj) / (r if r > rmin else rmin) \
-                * inv_mi
+            cf = pair_force_over_r(A.fp, pi, pj, r, rmin) * inv_mi
             ax += cf * d[0]
             ay += cf * d[1]
             az += cf * d[2]
@@ -602,8 +601,7 @@ cdef inline void pair_term(int i, int j, const AccelArgs* A, double r2, const do
     if do_pf:
         pi = A.phase[i]
         pj = A.phase[j]
-        gp = gp + A.fp.s[pi][pj] * force_shape(A.fp, r, pi | pj) \
-            / (r if r > rmin else rmin) * (A.im[i] * A.im[j])
+        gp = gp + pair_force_over_r(A.fp, pi, pj, r, rmin) * (A.im[i] * A.im[j])
     G[0] = gp * d[0]
     G[1] = gp * d[1]
     G[2] = gp * d[2]
@@ -861,8 +859,7 @@ cdef void body_row(int i, long long k0, long long k1, const double* x, const dou
             if r2 >= h2:
                 continue
             r = sqrt(r2)
-            cf = fp.s[pi][phase[j]] * force_shape(fp, r, pi | phase[j]) \
-                / (r if r > rmin else rmin) * inv_mi
+            cf = pair_force_over_r(fp, pi, phase[j], r, rmin) * inv_mi
             ax += cf * d[0]
             ay += cf * d[1]
             az += cf * d[2]
@@ -907,8 +904,7 @@ cdef inline void body_pair(int i, int j, const AccelArgs* A, double r2, const do
     """The pairwise-force part of `pair_term`: a_i gets m_j G, a_j gets -m_i G."""
     cdef double r = sqrt(r2), rmin = 1e-12 * A.kp.h
     cdef int pi = A.phase[i], pj = A.phase[j]
-    cdef double gp = A.fp.s[pi][pj] * force_shape(A.fp, r, pi | pj) \
-        / (r if r > rmin else rmin) * (A.im[i] * A.im[j])
+    cdef double gp = pair_force_over_r(A.fp, pi, pj, r, rmin) * (A.im[i] * A.im[j])
     G[0] = gp * d[0]
     G[1] = gp * d[1]
     G[2] = gp * d[2]
