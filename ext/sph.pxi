@@ -767,11 +767,12 @@ cdef void continuity_row(int i, long long k0, long long k1, const double* x,
                          const double* v, const double* rho, const double* m,
                          const signed char* phase, const int* nb, const KernelC* kp,
                          const BoxC* box, double back, double dhc,
-                         const double* bf, double half_ic2,
+                         const double* bf, double half_ic2, const double* wd,
                          double* out) noexcept nogil:
     cdef double d[3]
     cdef double h2 = kp.h * kp.h, r2, fr, bj, s = 0.0, diff = 0.0, psi
     cdef double rhoi = rho[i]
+    cdef double wi = wd[i] if wd != NULL else 1.0
     cdef long long k
     cdef int j, a
     for k in range(k0, k1):
@@ -795,6 +796,10 @@ cdef void continuity_row(int i, long long k0, long long k1, const double* x,
                 psi = psi - half_ic2 * ((rhoi * bf[3 * i] + rho[j] * bf[3 * j]) * d[0]
                                         + (rhoi * bf[3 * i + 1] + rho[j] * bf[3 * j + 1]) * d[1]
                                         + (rhoi * bf[3 * i + 2] + rho[j] * bf[3 * j + 2]) * d[2])
+            if wd != NULL:
+                # the pair's weight: the smaller of the two particles' (symmetric, so
+                # the diffusion still conserves sum_i V_i rho_i)
+                psi = psi * (wi if wi < wd[j] else wd[j])
             diff += m[j] / rho[j] * psi * fr
     out[i] = s + 2.0 * dhc * diff
 
@@ -803,7 +808,7 @@ def continuity_rate(double[:, ::1] x, double[:, ::1] v, double[::1] rho, double[
                     signed char[::1] phase, int[::1] query, long long[::1] offs, int[::1] nb,
                     CKernel kernel, CBox box, double back, double delta_hc,
                     double[::1] out, int n_threads=1, double[:, ::1] body=None,
-                    double c2=0.0):
+                    double c2=0.0, double[::1] weight=None):
     """out[i] = D rho_i / Dt for the fluid rows (a gather over the full rows):
 
         sum_j m_j (v_i - v_j) . grad_i W(x_i - back v_i - x_j + back v_j)
@@ -816,7 +821,10 @@ def continuity_rate(double[:, ::1] x, double[:, ::1] v, double[::1] rho, double[
     (0: none).  With `body` (N, 3) [m/s^2], the non-pressure acceleration b that the
     pressure balances at rest, and c2 = dP/drho [m^2/s^2], the diffused difference is
     rho_j - rho_i - (rho_i b_i + rho_j b_j)/2 . x_ji / c2: what the body forces hold at
-    rest is not diffused (Fourtakas et al. 2019 for gravity)."""
+    rest is not diffused (Fourtakas et al. 2019 for gravity).  With `weight` (N,) in
+    [0, 1], each pair's diffused difference is multiplied by min(weight_i, weight_j):
+    0 leaves a particle out of the diffusion (near a free surface, where a support
+    that the flow cut lowers the continuity density as it lowers the summation)."""
     cdef Py_ssize_t nq = query.shape[0], q
     if nq == 0:
         return
@@ -837,10 +845,15 @@ def continuity_rate(double[:, ::1] x, double[:, ::1] v, double[::1] rho, double[
             raise ValueError("continuity_rate: body needs one row per particle and c2 > 0")
         bp = vec_ptr(body)
         half_ic2 = 0.5 / c2
+    cdef const double* wp = NULL
+    if weight is not None and delta_hc > 0.0:
+        if weight.shape[0] < x.shape[0]:
+            raise ValueError("continuity_rate: weight needs one entry per particle")
+        wp = sca_ptr(weight)
     with nogil:
         for q in prange(nq, num_threads=n_threads, schedule="static"):
             continuity_row(query[q], offs[q], offs[q + 1], xp, vp, rp, mp, php, nbp, kp,
-                           &box.b, back, delta_hc, bp, half_ic2, op)
+                           &box.b, back, delta_hc, bp, half_ic2, wp, op)
 
 
 cdef void body_row(int i, long long k0, long long k1, const double* x, const double* m,

@@ -73,7 +73,7 @@ class Resolution:
     dx [m], n_neighbours (h = n^(1/3) dx), c [m/s], rho0 [kg/m^3], mu_settle [Pa s]
     (relaxation viscosity of films and free drops), threads, the registry name of
     the pairwise-force shape (``force_model``) whose strengths are calibrated, and the
-    EOS's ``tension`` ("none" or "full", :class:`pysph_frac.eos.Tait`), the
+    EOS's ``tension`` ("none", "full" or "bulk", :class:`pysph_frac.eos.Tait`), the
     ``density`` model (``Simulation(density=...)``) and, with the continuity density,
     its ``density_diffusion`` δ and ``density_diffusion_form``.  The defaults are the
     paper's settings; :func:`resolution_of` gives a preset's.

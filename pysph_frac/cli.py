@@ -113,9 +113,10 @@ def _parser() -> argparse.ArgumentParser:
     k.add_argument("--force", default="shigorina2019", metavar="MODEL",
                    help="registered pairwise-force shape whose strengths are calibrated "
                    "(default shigorina2019; 'smooth' is the liquid-like shape)")
-    k.add_argument("--tension", choices=("none", "full"), default=None,
+    k.add_argument("--tension", choices=("none", "full", "bulk"), default=None,
                    help="EOS tension (default: 'full' for shigorina2019, the paper's model; "
-                   "'none' for every other shape, the liquid settings)")
+                   "'none' for every other shape, the liquid settings; 'bulk' with "
+                   "--density continuity, the reduced sweep's liquid)")
     k.add_argument("--density", choices=DENSITY_MODELS, default="summation",
                    help="density model of the films and drops (default summation, Eq 6; "
                    "'continuity' with its diffusion below, docs/liquid.md)")

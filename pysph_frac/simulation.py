@@ -36,6 +36,8 @@ from .walls import NoWall, WallBoundary
 log = logging.getLogger(__name__)
 
 
+#: where ``Simulation(density_diffusion_near_surface=...)`` diffuses
+DIFFUSION_NEAR_SURFACE = ("diffuse", "bulk")
 #: the forms of ``Simulation(density_diffusion_form=...)``
 DIFFUSION_FORMS = ("uniform", "balanced")
 #: the density models of ``Simulation(density=...)``
@@ -141,6 +143,16 @@ class Simulation:
         and a contact line comes to rest (the default).  It costs one more pass over
         the fluid pairs per step (1.2 x a step of a filled fracture), and sigma and
         theta are the form's own (docs/liquid.md).
+    density_diffusion_near_surface : ``"diffuse"``: every fluid pair is diffused.
+        ``"bulk"``: each pair's diffused difference is weighted by the smaller of the
+        two particles' bulk weights (the bulk tension's: 0 within ``eos.bulk_from`` h
+        of a free surface, 1 beyond ``eos.bulk_to`` h, linear between).  A particle
+        that the flow brings to a free surface loses continuity density with its cut
+        support, as the summation does; diffusing that deficit fills it from the
+        liquid behind, whose density then falls and whose particles draw together, so
+        a flow that keeps making new surface (drops, rivulets) packs its interior
+        tighter than its density says.  Costs the surface test (two passes over the
+        full rows) per step (docs/liquid.md).
     """
 
     def __init__(
@@ -164,6 +176,7 @@ class Simulation:
         density: str = "summation",
         density_diffusion: float = 0.1,
         density_diffusion_form: str = "balanced",
+        density_diffusion_near_surface: str = "diffuse",
     ) -> None:
         if mu < 0 or not math.isfinite(mu):
             raise ParameterError(f"mu: must be >= 0 Pa s, got {mu!r}")
@@ -174,12 +187,18 @@ class Simulation:
             raise ParameterError("density_diffusion_form: must be one of "
                                  f"{', '.join(DIFFUSION_FORMS)}, got "
                                  f"{density_diffusion_form!r}")
+        if density_diffusion_near_surface not in DIFFUSION_NEAR_SURFACE:
+            raise ParameterError("density_diffusion_near_surface: must be one of "
+                                 f"{', '.join(DIFFUSION_NEAR_SURFACE)}, got "
+                                 f"{density_diffusion_near_surface!r}")
         if not (density_diffusion >= 0 and math.isfinite(density_diffusion)):
             raise ParameterError("density_diffusion: must be a finite number >= 0, got "
                                  f"{density_diffusion!r}")
         self.density = density
         self.density_diffusion = float(density_diffusion)
         self.density_diffusion_form = density_diffusion_form
+        self.density_diffusion_near_surface = density_diffusion_near_surface
+        self._diff_weight: np.ndarray | None = None   # per particle, near_surface "bulk"
         self._body: np.ndarray | None = None     # g + pairwise acceleration [m/s^2]
         self._drho: np.ndarray | None = None   # D rho/Dt over the last step [kg/m^3/s]
         self._rho_scratch: np.ndarray | None = None   # the walls' summation, continuity
@@ -225,8 +244,10 @@ class Simulation:
         """The physics this scene evaluates, for the run log and summary."""
         eff = [f"pressure ({self.eos.describe()})"]
         if self.density == "continuity":
+            where = ("" if self.density_diffusion_near_surface == "diffuse"
+                     else ", in the bulk only")
             eff.append(f"continuity density (diffusion delta={self.density_diffusion:g}, "
-                       f"{self.density_diffusion_form})")
+                       f"{self.density_diffusion_form}{where})")
         if self.mu > 0:
             eff.append(f"viscosity (Morris 1997, mu={self.mu:g} Pa s)")
         if self.force is not None:
@@ -401,10 +422,28 @@ class Simulation:
                 _core.body_acceleration(ps.x, ps.m, ps.phase, fl.query, fl.offsets,
                                         fl.nbrs, self.ckernel, self.domain.cbox,
                                         self.cforce, self.gravity, body, self.n_threads)
+        weight = None
+        if dhc > 0 and self.density_diffusion_near_surface == "bulk":
+            weight = self._diffusion_weight()
         _core.continuity_rate(ps.x, ps.v, ps.rho, ps.m, ps.phase, fl.query, fl.offsets,
                               fl.nbrs, self.ckernel, self.domain.cbox, 0.5 * dt, dhc,
-                              self._drho, self.n_threads, body, self.eos.c ** 2)
+                              self._drho, self.n_threads, body, self.eos.c ** 2, weight)
         ps.rho[fl.query] += dt * self._drho[fl.query]
+
+    def _diffusion_weight(self) -> np.ndarray:
+        """Per particle: the bulk weight of the free-surface distance (fluid rows; 0 for
+        the solids, which the diffusion leaves out anyway)."""
+        ps, fl, eos = self.particles, self.nlist.fluid, self.eos
+        n = len(ps)
+        if self._diff_weight is None or len(self._diff_weight) != n:
+            self._diff_weight = np.zeros(n)
+        w = self._diff_weight
+        w[:] = 0.0
+        flags = surface.surface_flags(self, getattr(eos, "bulk_surface_count", 0.9))
+        lo, hi = getattr(eos, "bulk_range", (0.4, 0.8))
+        w[fl.query] = surface.bulk_weight(surface.surface_distance(self, flags),
+                                          self.kernel.h, lo, hi)
+        return w
 
     def _continuity_jumps(self, x_old: np.ndarray, moved_mask: np.ndarray) -> None:
         """A wall that moves fluid particles without a velocity (a bounce-back) changes

@@ -203,6 +203,7 @@ def test_cli_calibrate_writes_json(tmp_path, monkeypatch, capsys):
 
     def fake(sigma, theta, res, **kw):
         seen.update(sigma=sigma, theta=theta, dx=res.dx, c=res.c, n=res.n_neighbours,
+                    tension=res.tension,
                     density=(res.density, res.density_diffusion, res.density_diffusion_form),
                     **kw)
         return cal.CalibrationResult(sigma, theta, res.dx, res.h, res.c, res.n_neighbours,
@@ -213,9 +214,10 @@ def test_cli_calibrate_writes_json(tmp_path, monkeypatch, capsys):
     out = tmp_path / "sub" / "cal.json"
     rc = main(["calibrate", "--sigma", "0.05", "--theta", "70", "--dx", "1e-4", "--c", "5",
                "--ratios", "0.6,0.7", "--laplace", "7,9", "--quick", "--out", str(out),
-               "--density", "continuity", "--density-diffusion", "0.05"])
+               "--density", "continuity", "--density-diffusion", "0.05",
+               "--force", "smooth", "--tension", "bulk"])
     assert rc == 0
-    assert seen["density"] == ("continuity", 0.05, "balanced")
+    assert seen["density"] == ("continuity", 0.05, "balanced") and seen["tension"] == "bulk"
     assert seen["sigma"] == 0.05 and seen["theta"] == 70 and seen["dx"] == 1e-4
     assert seen["c"] == 5 and seen["ratios"] == [0.6, 0.7] and seen["laplace_radii"] == [7, 9]
     assert seen["film_kw"]["seeds"] == (1,)

@@ -305,6 +305,75 @@ def test_bad_density_options_are_refused(periodic_box):
         periodic_box(n=6, density="sum")
     with pytest.raises(ParameterError, match="density_diffusion"):
         periodic_box(n=6, density="continuity", density_diffusion=-0.1)
+    with pytest.raises(ParameterError, match="density_diffusion_near_surface: must be one "
+                       "of diffuse, bulk"):
+        periodic_box(n=6, density="continuity", density_diffusion_near_surface="none")
+
+
+def test_bulk_only_diffusion_equals_reference(slab, const):
+    """``density_diffusion_near_surface = "bulk"``: the reference rate with each pair's
+    diffused difference weighted by min(w_i, w_j), w the bulk weight of the distance to
+    the free surface (0 at the slab's top, 1 in its lower layers)."""
+    sim = _slab_sim(slab, const, density_diffusion_form="uniform",
+                    density_diffusion_near_surface="bulk")
+    sim.attach()
+    ps = sim.particles
+    f = sim.fluid_idx
+    rng = np.random.default_rng(5)
+    ps.rho[f] = const.RHO0 * (1.0 + 0.02 * rng.standard_normal(len(f)))
+    rho0 = ps.rho.copy()
+    w = sim._diffusion_weight().copy()
+    assert np.any(w[f] == 0.0) and np.any(w[f] == 1.0) and np.any((w[f] > 0) & (w[f] < 1))
+    dt = 2e-5
+    sim._step_dt = dt
+    sim.update_density()
+    got = (ps.rho[f] - rho0[f]) / dt
+    dhc = 0.1 * 0.5 * sim.h * sim.eos.c
+    want = ref.continuity_rate(ps.x, ps.v, rho0, ps.m, ps.phase, sim.h, ref.wendland_c2_dwdr,
+                               dhc, *_box(sim), back=0.5 * dt, weight=w)[f]
+    scale = np.max(np.abs(want))
+    assert np.max(np.abs(got - want)) < 1e-8 * scale
+    everywhere = ref.continuity_rate(ps.x, ps.v, rho0, ps.m, ps.phase, sim.h,
+                                     ref.wendland_c2_dwdr, dhc, *_box(sim), back=0.5 * dt)[f]
+    assert np.max(np.abs(everywhere - want)) > 1e-2 * scale
+
+
+@pytest.mark.parametrize("near_surface", ["diffuse", "bulk"])
+def test_a_free_surface_deficit_is_not_drawn_from_the_bulk(lattice, const, near_surface):
+    """A free block at rest (periodic in x and y, open at top and bottom) whose top two
+    layers carry the continuity density a flow leaves at a new free surface, 20 % below
+    the liquid's (their supports were cut as they came there).  Diffused everywhere, the
+    deficit is filled from the layers below, which lose the same amount (the diffusion
+    conserves sum_i V_i rho_i): the liquid behind the surface is drawn below its density
+    and, under the EOS's tension, packs tighter.  With "bulk" the diffusion leaves the
+    surface layers out, and no particle's density changes at all."""
+    n, nz = 8, 12
+    x = lattice((n, n, nz))
+    L = n * const.DX
+    ps = pf.ParticleSet.from_arrays(x, const.MASS, pf.FLUID)
+    dom = pf.Domain([0.0, 0.0, -const.DX], [L, L, (nz + 1) * const.DX], (True, True, False))
+    sim = pf.Simulation(ps, dom, pf.WendlandC2(h=const.H), pf.Tait(rho0=const.RHO0, c=const.C),
+                        dx=const.DX, n_threads=1, density="continuity",
+                        density_diffusion=0.1, density_diffusion_near_surface=near_surface)
+    sim.attach()
+    ps = sim.particles
+    top = ps.x[:, 2] > (nz - 2) * const.DX
+    ps.rho[:] = const.RHO0
+    ps.rho[top] = 0.8 * const.RHO0
+    rho0 = ps.rho.copy()
+    dt = 1e-5
+    sim._step_dt = dt
+    sim.update_density()
+    rate = (ps.rho - rho0) / dt
+    vol = ps.m / rho0
+    gain = np.sum(vol[top] * rate[top])
+    loss = np.sum(vol[~top] * rate[~top])
+    if near_surface == "diffuse":
+        assert gain > 0.0
+        assert loss == pytest.approx(-gain, rel=1e-9)       # conserved: drawn from below
+        assert np.all(rate[~top] <= 1e-9 * gain)             # no layer below gains
+    else:
+        assert np.max(np.abs(rate)) == 0.0
 
 
 def _fluid_densities_by_id(sim, h):

@@ -600,7 +600,7 @@ def pressure_acceleration(x, rho, p, m, phase, h, dwdr, lo=None, hi=None, period
 
 
 def continuity_rate(x, u, rho, m, phase, h, dwdr, delta_hc=0.0, lo=None, hi=None,
-                    periodic=None, back=0.0, body=None, c2=None):
+                    periodic=None, back=0.0, body=None, c2=None, weight=None):
     r"""Rate of the continuity density, for fluid particles (solid rows are zero).
 
     .. math:: \frac{D\rho_i}{Dt} = \sum_j m_j (\mathbf u_i - \mathbf u_j)\cdot
@@ -638,6 +638,9 @@ def continuity_rate(x, u, rho, m, phase, h, dwdr, delta_hc=0.0, lo=None, hi=None
         \cdot \mathbf x_{ji} / c^2`.
     c2 : float
         :math:`dP/d\rho` (m^2/s^2), with ``body``.
+    weight : (N,) array_like, optional
+        Per particle in [0, 1]: each pair's diffused difference is multiplied by
+        :math:`\min(w_i, w_j)` (0 leaves a particle out of the diffusion).
 
     Returns
     -------
@@ -658,6 +661,9 @@ def continuity_rate(x, u, rho, m, phase, h, dwdr, delta_hc=0.0, lo=None, hi=None
     if body is not None:
         rb = rho[:, None] * np.asarray(body, dtype=np.float64)
         diff = diff - 0.5 * np.einsum("ij,ij->i", rb[i] + rb[j], -rij) / c2
+    if weight is not None:
+        w = np.asarray(weight, dtype=np.float64)
+        diff = diff * np.minimum(w[i], w[j])
     psi = 2.0 * diff * _over_r(np.einsum("ij,ij->i", -rij, grad_w), r * r)
     vol_j = np.zeros_like(psi)
     np.divide(m[j], rho[j], out=vol_j, where=fluid_j)

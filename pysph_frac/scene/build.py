@@ -228,6 +228,7 @@ class Scene:
             density=c["density"]["model"],
             density_diffusion=c["density"]["diffusion"],
             density_diffusion_form=c["density"]["diffusion_form"],
+            density_diffusion_near_surface=c["density"]["diffusion_near_surface"],
             force=self.component("force"),
             gravity=gravity,
             wall=self.component("wall"),

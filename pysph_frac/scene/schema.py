@@ -24,7 +24,7 @@ import numpy as np
 from ..geometry.lattice import box_lattice, sphere_lattice
 from ..health import HealthMonitor
 from ..params import Param
-from ..simulation import DENSITY_MODELS, DIFFUSION_FORMS
+from ..simulation import DENSITY_MODELS, DIFFUSION_FORMS, DIFFUSION_NEAR_SURFACE
 from ..sources import FEEDS
 
 #: Verlet skin as a fraction of h (matches VerletNeighbours' default).
@@ -160,6 +160,12 @@ _DENSITY = (
           "that gravity and the pair force hold at rest (grad P = rho b) is not "
           "diffused, so drops come to rest; one more pass over the fluid per step",
           default="balanced", kind="str", choices=DIFFUSION_FORMS),
+    Param("diffusion_near_surface", "", "'diffuse': every fluid pair; 'bulk': none "
+          "within eos.bulk_from h of a free surface, in full beyond eos.bulk_to h, so a "
+          "free surface's cut-support deficit is not filled from the liquid behind it "
+          "(which would pack that liquid tighter than its density says); costs the "
+          "surface test per step", default="diffuse", kind="str",
+          choices=DIFFUSION_NEAR_SURFACE),
 )
 _GRAVITY = (Param("g", "m/s^2", "gravitational acceleration", default=(0.0, 0.0, 0.0),
                   kind="vec3"),)
