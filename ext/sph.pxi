@@ -856,6 +856,140 @@ def continuity_rate(double[:, ::1] x, double[:, ::1] v, double[::1] rho, double[
                            &box.b, back, delta_hc, bp, half_ic2, wp, op)
 
 
+cdef inline void continuity_pair(int i, int j, const double* xm, const double* v,
+                                 const double* rho, const double* vol, const double* m,
+                                 const signed char* phase, const KernelC* kp,
+                                 const BoxC* box, double h2, const double* bf,
+                                 double half_ic2, const double* wd, double* conv_i,
+                                 double* diff_i, double* conv_j, double* diff_j) noexcept nogil:
+    """The pair (i, j) of `continuity_row`, each pair once, at the mid-step positions
+    xm: i's convective and diffusive terms (conv_i, diff_i) and, for a fluid j, j's
+    (the same convective term with m_i for m_j; the diffused difference changes sign;
+    vol = m/rho).  conv_j and diff_j stay untouched for a solid j and beyond h."""
+    cdef double d[3]
+    cdef double r2 = pair_r2(xm, i, j, box, d), fr, psi, vd, ww
+    if r2 >= h2 or r2 == 0.0:
+        return
+    fr = kernel_fr(kp, sqrt(r2))
+    vd = fr * ((v[3 * i] - v[3 * j]) * d[0] + (v[3 * i + 1] - v[3 * j + 1]) * d[1]
+               + (v[3 * i + 2] - v[3 * j + 2]) * d[2])
+    conv_i[0] += m[j] * vd
+    if phase[j] != 0:
+        return
+    conv_j[0] += m[i] * vd
+    psi = rho[i] - rho[j]
+    if bf != NULL:
+        psi = psi - half_ic2 * ((rho[i] * bf[3 * i] + rho[j] * bf[3 * j]) * d[0]
+                                + (rho[i] * bf[3 * i + 1] + rho[j] * bf[3 * j + 1]) * d[1]
+                                + (rho[i] * bf[3 * i + 2] + rho[j] * bf[3 * j + 2]) * d[2])
+    if wd != NULL:
+        ww = wd[i] if wd[i] < wd[j] else wd[j]
+        psi = psi * ww
+    psi = psi * fr
+    diff_i[0] += vol[j] * psi
+    diff_j[0] -= vol[i] * psi
+
+
+cdef void continuity_slab(int s, const HalfArgs* H, const double* xm, const double* v,
+                          const double* rho, const double* vol, const double* m,
+                          const signed char* phase, const KernelC* kp, const BoxC* box,
+                          double dhc2, const double* bf, double half_ic2, const double* wd,
+                          double* out) noexcept nogil:
+    """One slab's rows of `continuity_rate_half`: each row takes its own part of every
+    entry, and a fluid j in the slab or the next its part of the pair; j's part of the
+    wrap-around entries is added with the last slab (as in `density_slab_t`)."""
+    cdef double conv_i, diff_i, conv_j, diff_j, h2 = kp.h * kp.h
+    cdef long long q, k
+    cdef int i, j
+    for q in range(H.srow[s], H.srow[s + 1]):
+        i = H.query[q]
+        conv_i = 0.0
+        diff_i = 0.0
+        for k in range(H.hoffs[q], H.hoffs[q + 1]):
+            j = H.nb[k]
+            conv_j = 0.0
+            diff_j = 0.0
+            continuity_pair(i, j, xm, v, rho, vol, m, phase, kp, box, h2, bf, half_ic2, wd,
+                            &conv_i, &diff_i, &conv_j, &diff_j)
+            # j's part of a wrap-around entry (j beyond the next slab) is added below
+            if phase[j] == 0 and H.slab[j] <= s + 1:
+                out[j] += conv_j + dhc2 * diff_j
+        out[i] += conv_i + dhc2 * diff_i
+    if s == H.nslab - 1:
+        for q in range(H.nwrap):
+            i = H.query[H.wrap_q[q]]
+            j = H.nb[H.wrap_k[q]]
+            conv_i = 0.0
+            diff_i = 0.0
+            conv_j = 0.0
+            diff_j = 0.0
+            continuity_pair(i, j, xm, v, rho, vol, m, phase, kp, box, h2, bf, half_ic2, wd,
+                            &conv_i, &diff_i, &conv_j, &diff_j)
+            out[j] += conv_j + dhc2 * diff_j
+
+
+def continuity_rate_half(double[:, ::1] x, double[:, ::1] v, double[::1] rho,
+                         double[::1] m, signed char[::1] phase, int[::1] query,
+                         long long[::1] hoffs, int[::1] hnb, int[::1] slab,
+                         long long[::1] slab_rows, long long[::1] wrap_k,
+                         long long[::1] wrap_q, CKernel kernel, CBox box, double back,
+                         double delta_hc, double[::1] out, int n_threads=1,
+                         double[:, ::1] body=None, double c2=0.0,
+                         double[::1] weight=None):
+    """`continuity_rate` over a half list (each fluid-fluid pair once, its terms added
+    to both particles): the same rate, in another fixed order (equal to round-off),
+    bitwise the same for any thread count (the slabs of one colour share no particle).
+    """
+    cdef Py_ssize_t nq = query.shape[0], q
+    if nq == 0:
+        return
+    if out.shape[0] < x.shape[0]:
+        raise ValueError("continuity_rate_half: out needs one entry per particle")
+    cdef HalfArgs H = half_args(query, hoffs, hnb, slab, slab_rows, wrap_k, wrap_q)
+    cdef Py_ssize_t n = x.shape[0], p
+    # per particle, once: the mid-step position (a solid does not move) and m/rho
+    xm_arr = np.empty((n, 3))
+    vol_arr = np.empty(n)
+    cdef double[:, ::1] xm = xm_arr
+    cdef double[::1] vol = vol_arr
+    cdef const double* vp = vec_ptr(v)
+    cdef const double* rp = sca_ptr(rho)
+    cdef const double* mp = sca_ptr(m)
+    cdef const signed char* php = &phase[0]
+    cdef const KernelC* kp = &kernel.k
+    cdef double* op = &out[0]
+    cdef const double* bp = NULL
+    cdef const double* wp = NULL
+    cdef double half_ic2 = 0.0
+    cdef double dhc2 = 2.0 * delta_hc
+    cdef double bk
+    cdef int colour, t, ncol, i, a
+    if body is not None and delta_hc > 0.0:
+        if body.shape[0] < x.shape[0] or not c2 > 0.0:
+            raise ValueError("continuity_rate_half: body needs one row per particle and "
+                             "c2 > 0")
+        bp = vec_ptr(body)
+        half_ic2 = 0.5 / c2
+    if weight is not None and delta_hc > 0.0:
+        if weight.shape[0] < x.shape[0]:
+            raise ValueError("continuity_rate_half: weight needs one entry per particle")
+        wp = sca_ptr(weight)
+    with nogil:
+        for p in prange(n, num_threads=n_threads, schedule="static"):
+            bk = back if php[p] == 0 else 0.0
+            for a in range(3):
+                xm[p, a] = x[p, a] - bk * vp[3 * p + a]
+            vol[p] = mp[p] / rp[p] if php[p] == 0 else 0.0
+        for q in prange(nq, num_threads=n_threads, schedule="static"):
+            i = H.query[q]
+            op[i] = 0.0
+        for colour in range(2):
+            ncol = (H.nslab - colour + 1) // 2
+            for t in prange(ncol, num_threads=n_threads, schedule="dynamic", chunksize=1):
+                continuity_slab(2 * t + colour, &H, &xm[0, 0], vp, rp, &vol[0], mp, php, kp,
+                                &box.b, dhc2, bp, half_ic2, wp, op)
+
+
 cdef void body_row(int i, long long k0, long long k1, const double* x, const double* m,
                    const signed char* phase, const int* nb, const KernelC* kp,
                    const BoxC* box, const ForceC* fp, const double* g,

@@ -32,8 +32,11 @@ from .simulation import Simulation
 
 
 def build_case(n: int = 40, dx: float = 2e-4, threads: int = 1, seed: int = 0,
-               pf: bool = True, half_list: bool = True, shear: float = 0.0) -> Simulation:
-    """The bench box; `shear` [m/s] adds v_x = shear sin(2 pi z / L)."""
+               pf: bool = True, half_list: bool = True, shear: float = 0.0,
+               density: str = "summation", diffusion: float = 0.1,
+               diffusion_form: str = "uniform") -> Simulation:
+    """The bench box; `shear` [m/s] adds v_x = shear sin(2 pi z / L); `density`,
+    `diffusion` and `diffusion_form` as in :class:`Simulation`."""
     rng = np.random.default_rng(seed)
     g = (np.arange(n) + 0.5) * dx
     x = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
@@ -46,12 +49,15 @@ def build_case(n: int = 40, dx: float = 2e-4, threads: int = 1, seed: int = 0,
     force = PairwiseForce2019(s_ff=1.5e-5, s_sf=0.0) if pf else None
     return Simulation(ps, Domain([0, 0, 0], [L, L, L], [True] * 3),
                       WendlandC2(h=support_from_n(dx)), Tait(c=10.0), mu=1.296e-3,
-                      force=force, n_threads=threads, half_list=half_list)
+                      force=force, n_threads=threads, half_list=half_list, density=density,
+                      density_diffusion=diffusion, density_diffusion_form=diffusion_form)
 
 
 def run_case(n: int, threads: int, steps: int, pf: bool = True,
-             half_list: bool = True, shear: float = 0.0) -> dict:
-    sim = build_case(n, threads=threads, pf=pf, half_list=half_list, shear=shear)
+             half_list: bool = True, shear: float = 0.0, density: str = "summation",
+             diffusion: float = 0.1, diffusion_form: str = "uniform") -> dict:
+    sim = build_case(n, threads=threads, pf=pf, half_list=half_list, shear=shear,
+                     density=density, diffusion=diffusion, diffusion_form=diffusion_form)
     sim.attach()
     sim.run(n_steps=5)  # warm-up
     b0 = sim.nlist.n_builds
@@ -76,6 +82,8 @@ def run_case(n: int, threads: int, steps: int, pf: bool = True,
     return {
         "particles": nf, "threads": threads, "steps": steps, "pf": pf, "wall_s": wall,
         "half_list": half_list, "shear_m_s": shear, "list_build_s": build_s[0],
+        "density": density, "diffusion": diffusion if density == "continuity" else None,
+        "diffusion_form": diffusion_form if density == "continuity" else None,
         "particle_steps_per_s": nf * steps / wall,
         "particle_steps_per_s_per_thread": nf * steps / wall / threads,
         "pairs_per_s": pairs / wall,
@@ -127,6 +135,15 @@ def main(argv: list[str] | None = None) -> int:
                     help="amplitude U [m/s] of the 'flow' case (0: leave it out)")
     ap.add_argument("--no-full", action="store_true",
                     help="leave out the full-row runs (the half list's peer)")
+    ap.add_argument("--density", choices=("summation", "continuity"), default="summation",
+                    help="density model (default summation, Eq 6; continuity: one pair "
+                    "pass for the density rate, as LAMMPS's SPH water deck)")
+    ap.add_argument("--diffusion", type=float, default=0.1, metavar="DELTA",
+                    help="with --density continuity: the density diffusion's delta "
+                    "(default 0.1; 0: none)")
+    ap.add_argument("--diffusion-form", choices=("uniform", "balanced"), default="uniform",
+                    help="with --density continuity (default uniform; balanced costs "
+                    "one more pair pass)")
     ap.add_argument("--json", help="write results to this file")
     ap.add_argument("--effects", action="store_true",
                     help="the cost per step of each effect of a scene instead "
@@ -141,13 +158,17 @@ def main(argv: list[str] | None = None) -> int:
     a = ap.parse_args(args)
     print(f"machine: {platform.processor() or platform.machine()}, "
           f"{_core.max_threads()} OpenMP threads available, OpenMP={_core.openmp_enabled()}")
+    if a.density == "continuity":
+        print(f"density: continuity, diffusion delta = {a.diffusion:g} ({a.diffusion_form})")
     results = []
     flows = [("still", 0.0)] + ([("flow", a.shear)] if a.shear > 0 else [])
     for t in a.threads:
         for flow, u in flows:
             runs = {}
             for half in (True,) if a.no_full else (True, False):
-                r = run_case(a.n, t, a.steps, pf=not a.no_pf, half_list=half, shear=u)
+                r = run_case(a.n, t, a.steps, pf=not a.no_pf, half_list=half, shear=u,
+                             density=a.density, diffusion=a.diffusion,
+                             diffusion_form=a.diffusion_form)
                 r["flow"] = flow
                 runs[half] = r
                 results.append(r)

@@ -425,9 +425,17 @@ class Simulation:
         weight = None
         if dhc > 0 and self.density_diffusion_near_surface == "bulk":
             weight = self._diffusion_weight()
-        _core.continuity_rate(ps.x, ps.v, ps.rho, ps.m, ps.phase, fl.query, fl.offsets,
-                              fl.nbrs, self.ckernel, self.domain.cbox, 0.5 * dt, dhc,
-                              self._drho, self.n_threads, body, self.eos.c ** 2, weight)
+        half = self.nlist.half
+        if half is not None:
+            _core.continuity_rate_half(ps.x, ps.v, ps.rho, ps.m, ps.phase, fl.query,
+                                       *half.args(), self.ckernel, self.domain.cbox,
+                                       0.5 * dt, dhc, self._drho, self.n_threads, body,
+                                       self.eos.c ** 2, weight)
+        else:
+            _core.continuity_rate(ps.x, ps.v, ps.rho, ps.m, ps.phase, fl.query, fl.offsets,
+                                  fl.nbrs, self.ckernel, self.domain.cbox, 0.5 * dt, dhc,
+                                  self._drho, self.n_threads, body, self.eos.c ** 2,
+                                  weight)
         ps.rho[fl.query] += dt * self._drho[fl.query]
 
     def _diffusion_weight(self) -> np.ndarray:

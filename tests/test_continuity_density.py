@@ -240,6 +240,54 @@ def test_two_threads_bitwise_equal_to_one(slab, const):
         assert np.array_equal(getattr(p1, name), getattr(p2, name)), name
 
 
+@pytest.mark.parametrize("form", ["uniform", "balanced", "bulk weight"])
+def test_half_list_rate_equals_the_full_rows(lattice, const, form):
+    """`continuity_rate_half` (each fluid pair once, in z slabs) against the full-row
+    gather on a box periodic in z tall enough for several slabs and wrap-around pairs,
+    with moving fluid, a solid wall in it and a density that is not uniform: equal to
+    round-off, and bitwise the same on 1 and 2 threads."""
+    from pysph_frac import _core
+
+    rng = np.random.default_rng(11)
+    n, nz = 8, 28
+    x = lattice((n, n, nz)) + rng.uniform(-0.1, 0.1, (n * n * nz, 3)) * const.DX
+    phase = np.where(lattice((n, n, nz))[:, 0] < 2 * const.DX, pf.SOLID, pf.FLUID)
+    ps = pf.ParticleSet.from_arrays(x, const.MASS, phase.astype(np.int8))
+    ps.v[:] = rng.normal(0.0, 0.3, ps.v.shape)
+    ps.v[ps.phase != pf.FLUID] = 0.0
+    L = n * const.DX
+    dom = pf.Domain([0.0, 0.0, 0.0], [L, L, nz * const.DX], (True, True, True))
+    sim = pf.Simulation(ps, dom, pf.WendlandC2(h=const.H), pf.Tait(rho0=const.RHO0, c=const.C),
+                        dx=const.DX, n_threads=1, density="continuity",
+                        force=pf.PairwiseForce2019(s_ff=const.S_FF, s_sf=const.S_SF))
+    sim.attach()
+    ps, fl, half = sim.particles, sim.nlist.fluid, sim.nlist.half
+    assert half.n_slabs >= 4 and len(half.wrap_k) > 0
+    ps.rho[:] = const.RHO0 * (1.0 + 0.02 * rng.standard_normal(len(ps)))
+    body = weight = None
+    if form != "uniform":
+        body = rng.normal(0.0, 50.0, ps.v.shape)
+    if form == "bulk weight":
+        weight = rng.uniform(0.0, 1.0, len(ps))
+    dhc, back, c2 = 0.1 * 0.5 * sim.h * const.C, 1e-5, const.C ** 2
+    full = np.zeros(len(ps))
+    _core.continuity_rate(ps.x, ps.v, ps.rho, ps.m, ps.phase, fl.query, fl.offsets, fl.nbrs,
+                          sim.ckernel, sim.domain.cbox, back, dhc, full, 1, body, c2, weight)
+    halves = []
+    for threads in (1, 2):
+        out = np.zeros(len(ps))
+        _core.continuity_rate_half(ps.x, ps.v, ps.rho, ps.m, ps.phase, fl.query,
+                                   *half.args(), sim.ckernel, sim.domain.cbox, back, dhc,
+                                   out, threads, body, c2, weight)
+        halves.append(out)
+    f = fl.query
+    scale = np.max(np.abs(full[f]))
+    assert scale > 0
+    assert np.max(np.abs(halves[0][f] - full[f])) < 1e-12 * scale
+    if pf.openmp_enabled():
+        assert np.array_equal(halves[0], halves[1])
+
+
 def test_checkpoint_restart_is_bitwise(slab, const, tmp_path):
     n = 25
     full = _slab_sim(slab, const)
@@ -285,7 +333,7 @@ def test_each_density_model_runs_only_its_own_pass(periodic_box, const, monkeypa
     of a scene without walls never calls the fluid's summation pass."""
     from pysph_frac import _core
 
-    calls = {"continuity_rate": 0, "summation_density_half": 0}
+    calls = {"continuity_rate_half": 0, "summation_density_half": 0}
     for name in calls:
         fn = getattr(_core, name)
 
@@ -294,10 +342,10 @@ def test_each_density_model_runs_only_its_own_pass(periodic_box, const, monkeypa
             return _fn(*a, **k)
         monkeypatch.setattr(_core, name, counted)
     periodic_box(n=8, v_sigma=0.1).run(n_steps=5)
-    assert calls == {"continuity_rate": 0, "summation_density_half": 6}
-    calls.update(continuity_rate=0, summation_density_half=0)
+    assert calls == {"continuity_rate_half": 0, "summation_density_half": 6}
+    calls.update(continuity_rate_half=0, summation_density_half=0)
     periodic_box(n=8, v_sigma=0.1, density="continuity").run(n_steps=5)
-    assert calls == {"continuity_rate": 5, "summation_density_half": 0}
+    assert calls == {"continuity_rate_half": 5, "summation_density_half": 0}
 
 
 def test_bad_density_options_are_refused(periodic_box):

@@ -14,8 +14,11 @@ it with
 - ``continuity5``: the standard deck with the list rebuilt every 5 steps whether
   needed or not (``neigh_modify every 5 check no``, as LAMMPS's SPH examples do).
 
-pysph_frac runs its full step (summation density, Tait, Morris, and the pairwise
-force, which LAMMPS does not have) with the half list and with the full rows.
+pysph_frac runs its full step (Tait, Morris, and the pairwise force, which LAMMPS
+does not have) with the summation density over the half list and over the full rows,
+and with the continuity density over the half list without diffusion (LAMMPS's deck
+has none): the same two pair passes per step as LAMMPS's continuity deck has one
+(the density rate and the momentum), plus its pairwise force.
 Everything is timed in this one process, one after the other, and the ratios are
 printed with the machine and the thread/rank counts.
 
@@ -151,10 +154,18 @@ def run_lammps_ranks(n: int, steps: int, variant: str, ranks: int,
             return json.load(fh)
 
 
-def run_ours(n: int, steps: int, threads: int, half: bool, shear: float = 0.0) -> dict:
+#: pysph_frac's variants: (label, half list, density model)
+OURS = (("half list", True, "summation"), ("full rows", False, "summation"),
+        ("continuity", True, "continuity"))
+
+
+def run_ours(n: int, steps: int, threads: int, half: bool, shear: float = 0.0,
+             density: str = "summation") -> dict:
     from pysph_frac.bench import run_case
-    r = run_case(n, threads, steps, half_list=half, shear=shear)
-    r.update(code="pysph_frac", variant="half list" if half else "full rows")
+    r = run_case(n, threads, steps, half_list=half, shear=shear, density=density,
+                 diffusion=0.0)
+    label = next(lab for lab, hh, dd in OURS if hh == half and dd == density)
+    r.update(code="pysph_frac", variant=label)
     return r
 
 
@@ -184,10 +195,11 @@ def main(argv: list[str] | None = None) -> int:
           f"{os.cpu_count()} cores; OMP_NUM_THREADS per process = thread count below")
     rows = []
     for t in a.ranks:
-        ours = {half: run_ours(a.n, a.steps, t, half, a.shear) for half in (True, False)}
+        ours = {lab: run_ours(a.n, a.steps, t, half, a.shear, dens)
+                for lab, half, dens in OURS}
         for r in ours.values():
             rows.append(r)
-            print(f"pysph_frac {r['variant']:9s} threads={t}: "
+            print(f"pysph_frac {r['variant']:10s} threads={t}: "
                   f"{r['particle_steps_per_s']:.3e} particle-steps/s "
                   f"({r['list_rebuilds']} list builds)")
         for v in variants:
