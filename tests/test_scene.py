@@ -376,3 +376,62 @@ def test_a_scene_stored_before_the_density_section_resumes_with_summation() -> N
     assert scene_differences(stored, new) == []
     cont = load_default_scene().with_overrides({"density.model": "continuity"}).resolved_toml()
     assert scene_differences(stored, cont) == ['density.model: "summation" -> "continuity"']
+
+
+# -- [settings] fluid ------------------------------------------------------------------------------
+def _without_fluid_model(d: dict) -> dict:
+    d = copy.deepcopy(d)
+    d.pop("force", None)
+    d["eos"].pop("c", None)
+    return d
+
+
+@pytest.mark.parametrize("name,dx,preset", [
+    ("paper", 2e-4, "WATER_GLASS_PAPER"), ("paper", 4e-4, "WATER_GLASS_PAPER_COARSE"),
+    ("liquid", 2e-4, "WATER_GLASS"), ("liquid", 4e-4, "WATER_GLASS_COARSE")])
+def test_named_fluid_settings_fill_the_calibrated_keys(name, dx, preset) -> None:
+    from pysph_frac import calibration as cal
+    from pysph_frac.kernels import support_from_n
+
+    p = getattr(cal, preset)
+    d = _without_fluid_model(tiny(particles={"dx": dx}))
+    d["settings"] = {"fluid": name}
+    c = scene_from_dict(d).config
+    assert "settings" not in c
+    assert c["force"]["model"] == p["force"]
+    assert (c["force"]["s_ff"], c["force"]["s_sf"]) == (p["s_ff"], p["s_sf"])
+    assert (c["eos"]["c"], c["eos"]["tension"]) == (p["c"], p["tension"])
+    assert c["kernel"]["h"] == pytest.approx(support_from_n(dx, p["n_neighbours"]))
+    # the scene's own keys win, and the resolved scene needs no [settings]
+    d["eos"]["c"] = 14.0
+    sc = scene_from_dict(d)
+    assert sc.config["eos"]["c"] == 14.0 and sc.config["force"]["s_ff"] == p["s_ff"]
+    assert loads_scene(sc.resolved_toml()).config == sc.config
+
+
+def test_the_paper_example_is_the_named_paper_settings() -> None:
+    path = Path(__file__).resolve().parents[1] / "examples" / "paper" / "default_paper.toml"
+    if not path.exists():
+        pytest.skip("examples/ not available")
+    raw = tomllib.loads(path.read_text(encoding="utf-8"))
+    for section, keys in (("force", ("model", "s_ff", "s_sf")), ("eos", ("c", "tension")),
+                          ("kernel", ("n_neighbours",))):
+        for k in keys:
+            raw[section].pop(k)
+    raw["settings"] = {"fluid": "paper"}
+    assert scene_from_dict(raw).config == load_scene(path).config
+
+
+def test_named_fluid_settings_refuse_an_uncalibrated_dx_and_unknown_names() -> None:
+    d = _without_fluid_model(tiny(particles={"dx": 3e-4}))
+    d["settings"] = {"fluid": "paper"}
+    one_error(d, "settings.fluid = 'paper'", "particles.dx = 0.0002 and 0.0004 m",
+              "got particles.dx = 0.0003", "'custom'")
+    d = _without_fluid_model(tiny())
+    d["settings"] = {"fluid": "water"}
+    one_error(d, "settings.fluid", "custom", "liquid", "paper")
+    # "custom" fills nothing: the same scene as without [settings]
+    d["settings"] = {"fluid": "custom"}
+    custom = scene_from_dict(d).config
+    assert custom == scene_from_dict(_without_fluid_model(tiny())).config
+    assert custom["force"] == {"model": "none"}

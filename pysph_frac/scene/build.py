@@ -47,6 +47,7 @@ from .schema import (
     _INJECTION,
     _PLAIN,
     _RUN,
+    _SETTINGS,
     RESOLVED_NAME,
     SECTIONS,
     SceneError,
@@ -340,6 +341,45 @@ def scene_from_dict(d: Mapping[str, Any], source: str = "<dict>") -> Scene:
 
 
 # -- resolving ---------------------------------------------------------------------------------
+def _apply_fluid_settings(raw: dict[str, Any], errors: list[str]) -> None:
+    """[settings] fluid = "liquid" or "paper": the calibrated preset of the scene's dx
+    fills the fluid-model keys the scene leaves unset; the section is then removed."""
+    table = raw.pop("settings", None)
+    if table is None:
+        return
+    if not isinstance(table, dict):
+        errors.append("settings: must be a table ([settings])")
+        return
+    fluid = _validate(_SETTINGS, table, "settings", errors).get("fluid", "custom")
+    if fluid == "custom":
+        return
+    from .. import calibration as cal
+
+    presets = {"liquid": (cal.WATER_GLASS, cal.WATER_GLASS_COARSE),
+               "paper": (cal.WATER_GLASS_PAPER, cal.WATER_GLASS_PAPER_COARSE)}[fluid]
+    parts = raw.get("particles")
+    dx = parts.get("dx") if isinstance(parts, dict) else None
+    preset = next((p for p in presets if isinstance(dx, (int, float))
+                   and math.isclose(float(dx), p["dx"], rel_tol=1e-9)), None)
+    if preset is None:
+        errors.append(f"settings.fluid = {fluid!r}: calibrated at particles.dx = "
+                      + " and ".join(f"{p['dx']:g}" for p in presets) + f" m, got "
+                      f"particles.dx = {dx!r}; use one of those, or set settings.fluid = "
+                      "'custom' and give [force], [kernel] and [eos] yourself "
+                      "(pysph-frac calibrate finds the strengths)")
+        return
+    fill = {("force", "model"): preset["force"], ("force", "s_ff"): preset["s_ff"],
+            ("force", "s_sf"): preset["s_sf"], ("eos", "c"): preset["c"],
+            ("eos", "tension"): preset["tension"]}
+    kern = raw.get("kernel")
+    if not (isinstance(kern, dict) and "h" in kern):
+        fill[("kernel", "n_neighbours")] = preset["n_neighbours"]
+    for (section, key), value in fill.items():
+        tab = raw.setdefault(section, {})
+        if isinstance(tab, dict):
+            tab.setdefault(key, value)
+
+
 def _resolve(raw: dict[str, Any], source: str, text: str) -> Scene:
     """Validate `raw` completely and resolve it; one SceneError lists every problem."""
     errors: list[str] = []
@@ -355,6 +395,7 @@ def _resolve(raw: dict[str, Any], source: str, text: str) -> Scene:
         if key not in SECTIONS:
             errors.append(f"{key}: unknown section{suggest(key, SECTIONS)}; allowed sections: "
                           + ", ".join(SECTIONS))
+    _apply_fluid_settings(raw, errors)
     cfg: dict[str, Any] = {}
     has_frac = "fracture" in raw
     for name, params in _PLAIN.items():

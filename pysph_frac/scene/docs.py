@@ -12,7 +12,16 @@ from collections.abc import Sequence
 
 from ..params import REQUIRED, Param
 from ..registry import lookup, names
-from .schema import _ANALYSIS, _BLOCK, _COMPONENTS, _FRACTURE, _INJECTION, _PLAIN, SHAPES
+from .schema import (
+    _ANALYSIS,
+    _BLOCK,
+    _COMPONENTS,
+    _FRACTURE,
+    _INJECTION,
+    _PLAIN,
+    _SETTINGS,
+    SHAPES,
+)
 from .toml_out import toml_value
 
 
@@ -29,7 +38,8 @@ def _param_rows(params: Sequence[Param]) -> list[str]:
 def schema_markdown() -> str:
     """Markdown tables of the declared params of every section, component and shape."""
     out = []
-    plain = dict(_PLAIN, fracture=_FRACTURE, injection=_INJECTION, analysis=_ANALYSIS)
+    plain = dict(settings=_SETTINGS, **_PLAIN, fracture=_FRACTURE, injection=_INJECTION,
+                 analysis=_ANALYSIS)
     for section, params in plain.items():
         out += [f"### `[{section}]`", "",
                 "| key | unit | default | allowed | meaning |", "|---|---|---|---|---|"]

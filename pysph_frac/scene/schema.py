@@ -268,7 +268,20 @@ _PLAIN: dict[str, tuple[Param, ...]] = {
     "viscosity": _VISCOSITY, "density": _DENSITY, "gravity": _GRAVITY,
     "health": HealthMonitor.params,
 }
-#: every allowed section, in the order of the resolved configuration
-SECTIONS = ("run", "output", "domain", "particles", "fluid", "solid", "kernel", "eos",
+#: [settings]: named, calibrated fluid settings, which fill the keys a scene leaves unset
+FLUID_SETTINGS = ("custom", "liquid", "paper")
+_SETTINGS = (
+    Param("fluid", "", "calibrated fluid settings by name, for the keys the scene leaves "
+          "unset (its own keys win): 'liquid' (the smooth pairwise force at N = 90, the "
+          "tension-free EOS at c = 5 m/s, calibration.WATER_GLASS or WATER_GLASS_COARSE) "
+          "or 'paper' (Eq 11 at N = 40, the full EOS tension at c = 2.5 m/s, "
+          "WATER_GLASS_PAPER or WATER_GLASS_PAPER_COARSE: the paper's model, whose fluid "
+          "has a yield stress of tens of Pa, docs/liquid.md); calibrated at particles.dx = "
+          "2e-4 and 4e-4 m; 'custom': none", default="custom", kind="str",
+          choices=FLUID_SETTINGS),
+)
+#: every allowed section, in the order of the resolved configuration ([settings] is
+#: applied to the others and does not appear in it)
+SECTIONS = ("settings", "run", "output", "domain", "particles", "fluid", "solid", "kernel", "eos",
             "density", "viscosity", "force", "gravity", "wall", "integrator", "health", "fracture",
             "injection", "analysis")
