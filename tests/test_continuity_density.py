@@ -34,17 +34,22 @@ def _slab_sim(slab, const, delta=0.1, **kw):
                 density="continuity", density_diffusion=delta, **kw)
 
 
+def _perturbed(sim, const, seed):
+    """Attach `sim` and give its fluid a density that is not uniform (2 % noise), so the
+    diffusion term is not zero; returns (particles, fluid rows, the densities)."""
+    sim.attach()
+    ps = sim.particles
+    f = sim.fluid_idx
+    rng = np.random.default_rng(seed)
+    ps.rho[f] = const.RHO0 * (1.0 + 0.02 * rng.standard_normal(len(f)))
+    return ps, f, ps.rho.copy()
+
+
 def test_rate_equals_reference_with_walls_and_diffusion(slab, const):
     """One step's density change over dt is the reference rate with the velocities the
     particles moved with, at the pair positions of mid-step."""
     sim = _slab_sim(slab, const, density_diffusion_form="uniform")
-    sim.attach()
-    ps = sim.particles
-    f = sim.fluid_idx
-    # a density field that is not uniform, so the diffusion term is not zero
-    rng = np.random.default_rng(2)
-    ps.rho[f] = const.RHO0 * (1.0 + 0.02 * rng.standard_normal(len(f)))
-    rho0 = ps.rho.copy()
+    ps, f, rho0 = _perturbed(sim, const, 2)
     dt = 2e-5
     n_builds = sim.nlist.n_builds
     sim._step_dt = dt
@@ -72,12 +77,7 @@ def test_balanced_rate_equals_reference(slab, const, half_list):
     acceleration (fluid and solid neighbours) and c^2 = dP/drho at rho0, with b found
     over the half list or over the full rows."""
     sim = _slab_sim(slab, const, density_diffusion_form="balanced", half_list=half_list)
-    sim.attach()
-    ps = sim.particles
-    f = sim.fluid_idx
-    rng = np.random.default_rng(2)
-    ps.rho[f] = const.RHO0 * (1.0 + 0.02 * rng.standard_normal(len(f)))
-    rho0 = ps.rho.copy()
+    ps, f, rho0 = _perturbed(sim, const, 2)
     dt = 2e-5
     sim._step_dt = dt
     sim.update_density()
@@ -364,12 +364,7 @@ def test_bulk_only_diffusion_equals_reference(slab, const):
     the free surface (0 at the slab's top, 1 in its lower layers)."""
     sim = _slab_sim(slab, const, density_diffusion_form="uniform",
                     density_diffusion_near_surface="bulk")
-    sim.attach()
-    ps = sim.particles
-    f = sim.fluid_idx
-    rng = np.random.default_rng(5)
-    ps.rho[f] = const.RHO0 * (1.0 + 0.02 * rng.standard_normal(len(f)))
-    rho0 = ps.rho.copy()
+    ps, f, rho0 = _perturbed(sim, const, 5)
     w = sim._diffusion_weight().copy()
     assert np.any(w[f] == 0.0) and np.any(w[f] == 1.0) and np.any((w[f] > 0) & (w[f] < 1))
     dt = 2e-5
