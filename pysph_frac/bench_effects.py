@@ -98,6 +98,7 @@ def window_costs(scene, threads: int, start: float, window: float) -> dict:
                     "accelerations_half": "pair loops: momentum",
                     "accelerations": "pair loops: momentum",
                     "continuity_rate": "pair loops: continuity density",
+                    "continuity_rate_half": "pair loops: continuity density",
                     "body_acceleration": "pair loops: balanced diffusion's body forces",
                     "body_acceleration_half": "pair loops: balanced diffusion's body forces",
                     "tensile_correction": "eos: tensile-instability control"}

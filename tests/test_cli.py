@@ -294,3 +294,23 @@ def test_bench_effects_is_dispatched(capsys: pytest.CaptureFixture[str]) -> None
         bench.main(["--effects", "--help"])
     assert exc.value.code == 0
     assert "cost per step of each effect" in capsys.readouterr().out
+
+
+def test_bench_effects_times_the_continuity_pass() -> None:
+    """`bench --effects` attributes the continuity density's half-list pass to its own
+    line (a scene without it has none)."""
+    from pysph_frac.bench_effects import window_costs
+    from pysph_frac.scene import scene_from_dict
+
+    d = {"run": {"name": "drop", "t_end": 1e-3},
+         "output": {"vtu_every": 0.0, "checkpoint_every": 0.0},
+         "domain": {"lo": [-2e-3] * 3, "hi": [2e-3] * 3},
+         "particles": {"dx": 2e-4},
+         "fluid": [{"shape": "sphere", "center": [0.0, 0.0, 0.0], "radius": 8e-4}],
+         "eos": {"c": 10.0}, "force": {"model": "shigorina2019", "s_ff": 1.5e-5}}
+    label = "pair loops: continuity density"
+    cont = window_costs(scene_from_dict({**d, "density": {"model": "continuity"}}),
+                        threads=1, start=5e-5, window=1e-4)
+    assert cont["steps"] > 0 and cont["parts"][label] > 0.0
+    summ = window_costs(scene_from_dict(d), threads=1, start=5e-5, window=1e-4)
+    assert summ["parts"].get(label, 0.0) == 0.0
