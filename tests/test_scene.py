@@ -435,3 +435,19 @@ def test_named_fluid_settings_refuse_an_uncalibrated_dx_and_unknown_names() -> N
     custom = scene_from_dict(d).config
     assert custom == scene_from_dict(_without_fluid_model(tiny())).config
     assert custom["force"] == {"model": "none"}
+
+
+def test_the_smooth_force_defaults_to_the_liquid_support() -> None:
+    """force.model = "smooth" without a kernel support gets N = 90 (at the paper's N = 40
+    its fluid keeps a yield stress); a support the scene gives wins, and the paper's
+    force keeps N = 40."""
+    from pysph_frac.kernels import support_from_n
+
+    smooth = tiny(force={"model": "smooth", "s_ff": 7e-5})
+    assert scene_from_dict(smooth).config["kernel"]["h"] == pytest.approx(
+        support_from_n(DX, 90.0))
+    smooth["kernel"] = {"n_neighbours": 60.0}
+    assert scene_from_dict(smooth).config["kernel"]["h"] == pytest.approx(
+        support_from_n(DX, 60.0))
+    assert scene_from_dict(tiny()).config["kernel"]["h"] == pytest.approx(
+        support_from_n(DX, 40.0))

@@ -50,6 +50,7 @@ from .schema import (
     _SETTINGS,
     RESOLVED_NAME,
     SECTIONS,
+    SMOOTH_FORCE_N,
     SceneError,
 )
 from .toml_out import dumps_toml
@@ -380,6 +381,17 @@ def _apply_fluid_settings(raw: dict[str, Any], errors: list[str]) -> None:
             tab.setdefault(key, value)
 
 
+def _smooth_force_support(raw: dict[str, Any]) -> None:
+    """The smooth pair force flows like a liquid only with a long support: a scene that
+    declares it and sets neither kernel.h nor kernel.n_neighbours gets N = 90."""
+    force = raw.get("force")
+    if not (isinstance(force, dict) and force.get("model") == "smooth"):
+        return
+    kern = raw.setdefault("kernel", {})
+    if isinstance(kern, dict) and "h" not in kern and "n_neighbours" not in kern:
+        kern["n_neighbours"] = SMOOTH_FORCE_N
+
+
 def _resolve(raw: dict[str, Any], source: str, text: str) -> Scene:
     """Validate `raw` completely and resolve it; one SceneError lists every problem."""
     errors: list[str] = []
@@ -396,6 +408,7 @@ def _resolve(raw: dict[str, Any], source: str, text: str) -> Scene:
             errors.append(f"{key}: unknown section{suggest(key, SECTIONS)}; allowed sections: "
                           + ", ".join(SECTIONS))
     _apply_fluid_settings(raw, errors)
+    _smooth_force_support(raw)
     cfg: dict[str, Any] = {}
     has_frac = "fracture" in raw
     for name, params in _PLAIN.items():

@@ -169,8 +169,12 @@ _DENSITY = (
 )
 _GRAVITY = (Param("g", "m/s^2", "gravitational acceleration", default=(0.0, 0.0, 0.0),
                   kind="vec3"),)
-_N_NEIGHBOURS = Param("n_neighbours", "1", "h = n^(1/3) dx", default=40.0, low=0.0,
+_N_NEIGHBOURS = Param("n_neighbours", "1", "h = n^(1/3) dx; with force.model = 'smooth' "
+                      "the default is 90 (the liquid settings: at 40 its fluid keeps a "
+                      "yield stress of about 10 Pa, docs/liquid.md)", default=40.0, low=0.0,
                       low_open=True)
+#: kernel.n_neighbours of a scene whose force is the smooth shape and that sets no support
+SMOOTH_FORCE_N = 90.0
 
 _FRACTURE = (
     Param("width", "m", "fracture width d (x, periodic)", low=0.0, low_open=True),
