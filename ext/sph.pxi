@@ -860,8 +860,9 @@ cdef inline void continuity_pair(int i, int j, const double* xm, const double* v
                                  const double* rho, const double* vol, const double* m,
                                  const signed char* phase, const KernelC* kp,
                                  const BoxC* box, double h2, const double* bf,
-                                 double half_ic2, const double* wd, double* conv_i,
-                                 double* diff_i, double* conv_j, double* diff_j) noexcept nogil:
+                                 double half_ic2, const double* wd, const bint do_diff,
+                                 double* conv_i, double* diff_i, double* conv_j,
+                                 double* diff_j) noexcept nogil:
     """The pair (i, j) of `continuity_row`, each pair once, at the mid-step positions
     xm: i's convective and diffusive terms (conv_i, diff_i) and, for a fluid j, j's
     (the same convective term with m_i for m_j; the diffused difference changes sign;
@@ -877,6 +878,8 @@ cdef inline void continuity_pair(int i, int j, const double* xm, const double* v
     if phase[j] != 0:
         return
     conv_j[0] += m[i] * vd
+    if not do_diff:
+        return
     psi = rho[i] - rho[j]
     if bf != NULL:
         psi = psi - half_ic2 * ((rho[i] * bf[3 * i] + rho[j] * bf[3 * j]) * d[0]
@@ -899,6 +902,7 @@ cdef void continuity_slab(int s, const HalfArgs* H, const double* xm, const doub
     entry, and a fluid j in the slab or the next its part of the pair; j's part of the
     wrap-around entries is added with the last slab (as in `density_slab_t`)."""
     cdef double conv_i, diff_i, conv_j, diff_j, h2 = kp.h * kp.h
+    cdef bint do_diff = dhc2 != 0.0
     cdef long long q, k
     cdef int i, j
     for q in range(H.srow[s], H.srow[s + 1]):
@@ -910,7 +914,7 @@ cdef void continuity_slab(int s, const HalfArgs* H, const double* xm, const doub
             conv_j = 0.0
             diff_j = 0.0
             continuity_pair(i, j, xm, v, rho, vol, m, phase, kp, box, h2, bf, half_ic2, wd,
-                            &conv_i, &diff_i, &conv_j, &diff_j)
+                            do_diff, &conv_i, &diff_i, &conv_j, &diff_j)
             # j's part of a wrap-around entry (j beyond the next slab) is added below
             if phase[j] == 0 and H.slab[j] <= s + 1:
                 out[j] += conv_j + dhc2 * diff_j
@@ -924,7 +928,7 @@ cdef void continuity_slab(int s, const HalfArgs* H, const double* xm, const doub
             conv_j = 0.0
             diff_j = 0.0
             continuity_pair(i, j, xm, v, rho, vol, m, phase, kp, box, h2, bf, half_ic2, wd,
-                            &conv_i, &diff_i, &conv_j, &diff_j)
+                            do_diff, &conv_i, &diff_i, &conv_j, &diff_j)
             out[j] += conv_j + dhc2 * diff_j
 
 
