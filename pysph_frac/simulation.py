@@ -199,6 +199,7 @@ class Simulation:
         self.density_diffusion_form = density_diffusion_form
         self.density_diffusion_near_surface = density_diffusion_near_surface
         self._diff_weight: np.ndarray | None = None   # per particle, near_surface "bulk"
+        self._bulk_w_rows: np.ndarray | None = None   # this density update's bulk weights
         self._body: np.ndarray | None = None     # g + pairwise acceleration [m/s^2]
         self._drho: np.ndarray | None = None   # D rho/Dt over the last step [kg/m^3/s]
         self._rho_scratch: np.ndarray | None = None   # the walls' summation, continuity
@@ -342,6 +343,7 @@ class Simulation:
         gradient, which divide by the solids' density (``phase_densities``).
         """
         ps, nl = self.particles, self.nlist
+        self._bulk_w_rows = None
         _core.wrap_periodic(ps.x, self.moving_idx, self.domain.cbox)
         if nl.needs_rebuild(ps, self.moving_idx, self.domain):
             if nl.build(ps, self.domain, self.ckernel, self.n_threads):
@@ -438,19 +440,31 @@ class Simulation:
                                   weight)
         ps.rho[fl.query] += dt * self._drho[fl.query]
 
+    def _bulk_weight(self, rows: np.ndarray | None = None) -> np.ndarray:
+        """The bulk tension's weight of the distance to the free surface (0 there, 1 in
+        the bulk, :mod:`pysph_frac.surface`) of the fluid rows, or of the rows indexed
+        by ``rows``.  Found for all rows, it is kept for the rest of the density update,
+        so the diffusion and the bulk tension share one surface test."""
+        if self._bulk_w_rows is not None:
+            return self._bulk_w_rows if rows is None else self._bulk_w_rows[rows]
+        eos = self.eos
+        flags = surface.surface_flags(self, eos.bulk_surface_count)
+        lo, hi = eos.bulk_range
+        w = surface.bulk_weight(surface.surface_distance(self, flags, rows), self.kernel.h,
+                                lo, hi)
+        if rows is None:
+            self._bulk_w_rows = w
+        return w
+
     def _diffusion_weight(self) -> np.ndarray:
-        """Per particle: the bulk weight of the free-surface distance (fluid rows; 0 for
-        the solids, which the diffusion leaves out anyway)."""
-        ps, fl, eos = self.particles, self.nlist.fluid, self.eos
-        n = len(ps)
+        """Per particle: the bulk weight of the fluid rows, 0 for the solids (which the
+        diffusion leaves out anyway)."""
+        n = len(self.particles)
         if self._diff_weight is None or len(self._diff_weight) != n:
             self._diff_weight = np.zeros(n)
         w = self._diff_weight
         w[:] = 0.0
-        flags = surface.surface_flags(self, getattr(eos, "bulk_surface_count", 0.9))
-        lo, hi = getattr(eos, "bulk_range", (0.4, 0.8))
-        w[fl.query] = surface.bulk_weight(surface.surface_distance(self, flags),
-                                          self.kernel.h, lo, hi)
+        w[self.nlist.fluid.query] = self._bulk_weight()
         return w
 
     def _continuity_jumps(self, x_old: np.ndarray, moved_mask: np.ndarray) -> None:
@@ -486,11 +500,7 @@ class Simulation:
         neg = np.flatnonzero(ps.p[fl.query] < 0.0)
         if len(neg) == 0:
             return
-        flags = surface.surface_flags(self, eos.bulk_surface_count)
-        lo, hi = eos.bulk_range
-        w = surface.bulk_weight(surface.surface_distance(self, flags, neg), self.kernel.h,
-                                lo, hi)
-        ps.p[fl.query[neg]] *= w
+        ps.p[fl.query[neg]] *= self._bulk_weight(neg)
 
     def update_accelerations(self) -> None:
         ps, fl, half = self.particles, self.nlist.fluid, self.nlist.half
