@@ -222,30 +222,160 @@ cdef Py_ssize_t row_bound(Py_ssize_t i, const int[:, ::1] coord, const long long
     return tot
 
 
+cdef struct Cands:
+    # the candidates of one cell's stencil, gathered once for all the rows of that cell:
+    # positions, the periodic shift that min_image would apply to x_i - x_j, the index
+    double* x
+    double* s
+    int* j
+    Py_ssize_t n
+    Py_ssize_t cap
+    Py_ssize_t cell
+
+
+cdef int gather_cands(Py_ssize_t i, const double[:, ::1] x, const int[:, ::1] coord,
+                      const long long[::1] start, const int[::1] lst, const int* ncell,
+                      const BoxC* box, const signed char[::1] phase, int phase_filter,
+                      Cands* C) noexcept nogil:
+    """The particles of i's stencil cells (phase-filtered), in the order `scan_row` visits
+    them, with each one's shift.  0 ok, -1 no memory."""
+    cdef int cc[3][STENCIL]
+    cdef double sh[3][STENCIL]
+    cdef int nc_[3]
+    cdef int a, b, c, ax, k, v, j
+    cdef Py_ssize_t need, cid, kk, n = 0
+    cdef void* tmp
+    for ax in range(3):
+        nc_[ax] = 0
+        for k in range(-CELL_REACH, CELL_REACH + 1):
+            v = coord[i, ax] + k
+            if box.periodic[ax]:
+                if v < 0:
+                    v += ncell[ax]
+                    sh[ax][nc_[ax]] = -box.L[ax]
+                elif v >= ncell[ax]:
+                    v -= ncell[ax]
+                    sh[ax][nc_[ax]] = box.L[ax]
+                else:
+                    sh[ax][nc_[ax]] = 0.0
+            elif v < 0 or v >= ncell[ax]:
+                continue
+            else:
+                sh[ax][nc_[ax]] = 0.0
+            cc[ax][nc_[ax]] = v
+            nc_[ax] += 1
+    need = row_bound(i, coord, start, ncell, box)
+    if need > C.cap:
+        C.cap = 2 * need + 256
+        tmp = realloc(C.x, 3 * C.cap * sizeof(double))
+        if tmp == NULL:
+            return -1
+        C.x = <double*> tmp
+        tmp = realloc(C.s, 3 * C.cap * sizeof(double))
+        if tmp == NULL:
+            return -1
+        C.s = <double*> tmp
+        tmp = realloc(C.j, C.cap * sizeof(int))
+        if tmp == NULL:
+            return -1
+        C.j = <int*> tmp
+    for c in range(nc_[2]):
+        for b in range(nc_[1]):
+            for a in range(nc_[0]):
+                cid = (<Py_ssize_t> cc[2][c] * ncell[1] + cc[1][b]) * ncell[0] + cc[0][a]
+                for kk in range(start[cid], start[cid + 1]):
+                    j = lst[kk]
+                    if phase_filter >= 0 and phase[j] != phase_filter:
+                        continue
+                    C.x[3 * n] = x[j, 0]
+                    C.x[3 * n + 1] = x[j, 1]
+                    C.x[3 * n + 2] = x[j, 2]
+                    C.s[3 * n] = sh[0][a]
+                    C.s[3 * n + 1] = sh[1][b]
+                    C.s[3 * n + 2] = sh[2][c]
+                    C.j[n] = j
+                    n += 1
+    C.n = n
+    return 0
+
+
+cdef Py_ssize_t scan_cands(Py_ssize_t i, const double[:, ::1] x, const Cands* C,
+                           double rc2, int* out) noexcept nogil:
+    """`scan_row` over the gathered candidates: the same neighbours in the same order
+    (d = (x_i - x_j) - shift is min_image's arithmetic), without a branch per
+    candidate: each is written and kept when it is within the cutoff."""
+    cdef double xi0 = x[i, 0], xi1 = x[i, 1], xi2 = x[i, 2], d0, d1, d2
+    cdef Py_ssize_t t, cnt = 0
+    cdef int j, ii = <int> i
+    cdef const double* cx = C.x
+    cdef const double* cs = C.s
+    for t in range(C.n):
+        j = C.j[t]
+        d0 = (xi0 - cx[3 * t]) - cs[3 * t]
+        d1 = (xi1 - cx[3 * t + 1]) - cs[3 * t + 1]
+        d2 = (xi2 - cx[3 * t + 2]) - cs[3 * t + 2]
+        out[cnt] = j
+        cnt += (d0 * d0 + d1 * d1 + d2 * d2 < rc2) & (j != ii)
+    return cnt
+
+
 cdef int scan_block(Py_ssize_t q0, Py_ssize_t q1, const int[::1] query,
                     const double[:, ::1] x, const int[:, ::1] coord,
                     const long long[::1] start, const int[::1] lst, const int* ncell,
                     const BoxC* box, double rc2, const signed char[::1] phase,
-                    int phase_filter, long long* counts, int** buf_out,
+                    int phase_filter, bint by_cell, long long* counts, int** buf_out,
                     Py_ssize_t* used_out) noexcept nogil:
-    """Rows q0..q1-1 into one growable buffer (private to the block). 0 ok, -1 no memory."""
-    cdef Py_ssize_t cap = 0, used = 0, q, need, cnt
+    """Rows q0..q1-1 into one growable buffer (private to the block). 0 ok, -1 no memory.
+
+    by_cell: consecutive rows of one cell share one gathered candidate list (the
+    particles are in cell order, so a cell's rows are consecutive); else each row
+    walks its stencil cells (`scan_row`, needed where a periodic axis has fewer
+    than 2 CELL_REACH + 2 cells and min_image must choose among images)."""
+    cdef Py_ssize_t cap = 0, used = 0, q, need, cnt, cid, i
     cdef int* buf = NULL
     cdef int* tmp
+    cdef Cands C
+    cdef int status = 0
+    C.x = NULL
+    C.s = NULL
+    C.j = NULL
+    C.n = 0
+    C.cap = 0
+    C.cell = -1
     for q in range(q0, q1):
-        need = row_bound(query[q], coord, start, ncell, box)
+        i = query[q]
+        if by_cell:
+            cid = (<Py_ssize_t> coord[i, 2] * ncell[1] + coord[i, 1]) * ncell[0] + coord[i, 0]
+            if cid != C.cell:
+                if gather_cands(i, x, coord, start, lst, ncell, box, phase, phase_filter,
+                                &C) != 0:
+                    status = -1
+                    break
+                C.cell = cid
+            need = C.n + 1      # the branch-free scan writes one slot past its count
+        else:
+            need = row_bound(i, coord, start, ncell, box)
         if used + need > cap:
             cap = 2 * (used + need) + 1024
             tmp = <int*> realloc(buf, cap * sizeof(int))
             if tmp == NULL:
-                free(buf)
-                buf_out[0] = NULL
-                return -1
+                status = -1
+                break
             buf = tmp
-        cnt = scan_row(query[q], x, coord, start, lst, ncell, box, rc2, phase,
-                       phase_filter, buf + used)
+        if by_cell:
+            cnt = scan_cands(i, x, &C, rc2, buf + used)
+        else:
+            cnt = scan_row(i, x, coord, start, lst, ncell, box, rc2, phase, phase_filter,
+                           buf + used)
         counts[q] = cnt
         used += cnt
+    free(C.x)
+    free(C.s)
+    free(C.j)
+    if status != 0:
+        free(buf)
+        buf_out[0] = NULL
+        return -1
     buf_out[0] = buf
     used_out[0] = used
     return 0
@@ -279,7 +409,12 @@ def query_neighbours(double[:, ::1] x, int[::1] query, int[:, ::1] coord,
     cdef Py_ssize_t* used = <Py_ssize_t*> calloc(nblocks, sizeof(Py_ssize_t))
     cdef int* status = <int*> calloc(nblocks, sizeof(int))
     cdef long long* counts = &offs[1]
-    cdef int fail = 0
+    cdef int fail = 0, a
+    # the candidate lists need every periodic axis to hold each stencil cell once
+    cdef bint by_cell = True
+    for a in range(3):
+        if box.b.periodic[a] and nc[a] < STENCIL + 1:
+            by_cell = False
     if bufs == NULL or used == NULL or status == NULL:
         free(bufs)
         free(used)
@@ -289,8 +424,8 @@ def query_neighbours(double[:, ::1] x, int[::1] query, int[:, ::1] coord,
         with nogil:
             for b in prange(nblocks, num_threads=n_threads, schedule="dynamic"):
                 status[b] = scan_block(bounds[b], bounds[b + 1], query, x, coord, start, lst,
-                                       nc, &box.b, rc2, phase, phase_filter, counts,
-                                       &bufs[b], &used[b])
+                                       nc, &box.b, rc2, phase, phase_filter, by_cell,
+                                       counts, &bufs[b], &used[b])
         for b in range(nblocks):
             if status[b] != 0:
                 fail = 1
@@ -458,7 +593,7 @@ def half_rows(long long[::1] offs, int[::1] nbrs, int[::1] query, signed char[::
     slab_rows[s]:slab_rows[s+1]; wrap_k int64, wrap_q int64: entry and row of each
     wrap-around entry).
     """
-    cdef Py_ssize_t nq = query.shape[0], q, k, j, w, s
+    cdef Py_ssize_t nq = query.shape[0], q, k, j, w, s, wend
     cdef int i
     hoffs_arr = np.zeros(nq + 1, dtype=np.int64)
     srow_arr = np.zeros(nslab + 1, dtype=np.int64)
@@ -484,10 +619,9 @@ def half_rows(long long[::1] offs, int[::1] nbrs, int[::1] query, signed char[::
         for q in prange(nq, num_threads=n_threads, schedule="static"):
             i = query[q]
             w = 0
-            for k in range(offs[q], offs[q + 1]):
+            for k in range(offs[q], offs[q + 1]):     # kept: a solid j, or a fluid j > i
                 j = nbrs[k]
-                if phase[j] != 0 or j > i:
-                    w = w + 1
+                w = w + ((phase[j] != 0) | (j > i))
             hoffs[q + 1] = w
         for q in range(nq):
             hoffs[q + 1] += hoffs[q]
@@ -497,11 +631,15 @@ def half_rows(long long[::1] offs, int[::1] nbrs, int[::1] query, signed char[::
         for q in prange(nq, num_threads=n_threads, schedule="static"):
             i = query[q]
             w = hoffs[q]
+            wend = hoffs[q + 1]
+            # without a branch on the test: every entry is written to the next free slot
+            # and kept when it passes; the slot past the row's end belongs to the next
+            # row (maybe another thread's), so nothing is written there
             for k in range(offs[q], offs[q + 1]):
                 j = nbrs[k]
-                if phase[j] != 0 or j > i:
+                if w < wend:
                     hnb[w] = <int> j
-                    w = w + 1
+                w = w + ((phase[j] != 0) | (j > i))
     # the entries across a periodic z boundary: rows of slab 0, fluid j beyond slab 1
     cdef Py_ssize_t nw = 0
     if nslab > 2:
