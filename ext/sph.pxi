@@ -193,6 +193,13 @@ cdef struct AccelArgs:
     const double* pr     # P / rho^2 per particle (half-list loops)
     const double* irho   # 1 / rho per particle (half-list loops)
     const double* im     # 1 / m per particle (half-list loops)
+    # the continuity density's rate in the same pass (accelerations_half's drho)
+    double* drho         # out, per particle; NULL: no rate
+    const double* vwall  # a solid's wall velocity (the rate's; vest is the viscous one)
+    double dhc2          # 2 delta h_s c of the diffusion [m^2/s]; 0: none
+    const double* bf     # the balanced form's body acceleration b; NULL: uniform
+    double half_ic2      # 1 / (2 c^2), with bf
+    const double* wd     # per-particle diffusion weight; NULL: 1
 
 
 cdef long long accel_row(int i, Py_ssize_t q, const AccelArgs* A) noexcept nogil:
@@ -584,39 +591,96 @@ def summation_density_half(double[:, ::1] x, double[::1] m, signed char[::1] pha
                 density_slab(2 * t + colour, &H, xp, mp, php, kp, &box.b, w0, rp, &P)
 
 
-cdef inline void pair_term(int i, int j, const AccelArgs* A, double r2, const double* d,
-                           double* G, const bint do_visc, const bint do_pf) noexcept nogil:
+# Compile-time effect flags: each flag is a fused type of two empty marker structs, so
+# Cython writes one C function per combination and `if Visc_t is FlagOn` is decided
+# when the module is compiled: the loop of a scene without viscosity has no viscous
+# code at all (an inline function with constant bint arguments is not enough: the C
+# compiler keeps a large loop out of line and tests the flags per pair).
+cdef struct FlagOn:
+    char _unused
+cdef struct FlagOff:
+    char _unused
+ctypedef fused Visc_t:
+    FlagOn
+    FlagOff
+ctypedef fused Force_t:
+    FlagOn
+    FlagOff
+ctypedef fused Rate_t:
+    FlagOn
+    FlagOff
+ctypedef fused Diff_t:
+    FlagOn
+    FlagOff
+
+
+cdef inline double pair_term(int i, int j, const AccelArgs* A, double r2, const double* d,
+                             double* G, Visc_t visc, Force_t force) noexcept nogil:
     """G_ij: a_i gets m_j G_ij and a_j gets -m_i G_ij (the terms of `accel_row`).
 
     G_ij = -(P_i/rho_i^2 + P_j/rho_j^2) F r_ij + 2 mu/(rho_i rho_j) F v_ij
            + s_ij shape(r) r_ij / (r m_i m_j),   F = (1/r) dW/dr.
     P/rho^2, 1/rho and 1/m come from per-particle arrays: no division per pair but
-    the 1/r of the pairwise force.
+    the 1/r of the pairwise force.  Returns F (the continuity rate's factor).
     """
     cdef const KernelC* kp = A.kp
     cdef double r = sqrt(r2), fr = kernel_fr(kp, r)
     cdef double rmin = 1e-12 * kp.h, gv
     cdef double gp = -(A.pr[i] + A.pr[j]) * fr
     cdef int pi, pj
-    if do_pf:
+    if Force_t is FlagOn:
         pi = A.phase[i]
         pj = A.phase[j]
         gp = gp + pair_force_over_r(A.fp, pi, pj, r, rmin) * (A.im[i] * A.im[j])
     G[0] = gp * d[0]
     G[1] = gp * d[1]
     G[2] = gp * d[2]
-    if do_visc:
+    if Visc_t is FlagOn:
         gv = A.two_mu * (A.irho[i] * A.irho[j]) * fr
         G[0] = G[0] + gv * (A.vest[3 * i] - A.vest[3 * j])
         G[1] = G[1] + gv * (A.vest[3 * i + 1] - A.vest[3 * j + 1])
         G[2] = G[2] + gv * (A.vest[3 * i + 2] - A.vest[3 * j + 2])
+    return fr
 
 
-cdef inline long long accel_slab_t(int s, const HalfArgs* H, const AccelArgs* A,
-                                   const bint do_visc, const bint do_pf) noexcept nogil:
-    """One slab's rows.  do_visc and do_pf are constants in each caller below, so the
-    compiler builds one loop per effect set, without the terms a scene leaves out."""
-    cdef double h2 = A.kp.h * A.kp.h, r2, mi, mj, ax, ay, az
+cdef inline void rate_term(int i, int j, const AccelArgs* A, double fr, const double* d,
+                           Diff_t diffusion, double* conv, double* diff) noexcept nogil:
+    """The continuity rate's pair (i, j) at the pass's positions, as
+    `continuity_pair` with the velocities vest (a solid j: its wall velocity vwall):
+    conv = F v_ij . r_ij (i takes m_j conv, a fluid j m_i conv) and, for a fluid j
+    with the diffusion, diff = F psi_ij (i takes V_j diff, j takes -V_i diff)."""
+    cdef const double* vj
+    cdef double psi, ww
+    cdef const double* rho = A.rho
+    if A.phase[j] == 0:
+        vj = A.vest
+    else:
+        vj = A.vwall
+    conv[0] = fr * ((A.vest[3 * i] - vj[3 * j]) * d[0]
+                    + (A.vest[3 * i + 1] - vj[3 * j + 1]) * d[1]
+                    + (A.vest[3 * i + 2] - vj[3 * j + 2]) * d[2])
+    if Diff_t is FlagOff or A.phase[j] != 0:
+        diff[0] = 0.0
+        return
+    psi = rho[i] - rho[j]
+    if A.bf != NULL:
+        psi = psi - A.half_ic2 * (
+            (rho[i] * A.bf[3 * i] + rho[j] * A.bf[3 * j]) * d[0]
+            + (rho[i] * A.bf[3 * i + 1] + rho[j] * A.bf[3 * j + 1]) * d[1]
+            + (rho[i] * A.bf[3 * i + 2] + rho[j] * A.bf[3 * j + 2]) * d[2])
+    if A.wd != NULL:
+        ww = A.wd[i] if A.wd[i] < A.wd[j] else A.wd[j]
+        psi = psi * ww
+    diff[0] = psi * fr
+
+
+cdef long long accel_slab_t(int s, const HalfArgs* H, const AccelArgs* A, Visc_t visc,
+                            Force_t force, Rate_t rate, Diff_t diffusion) noexcept nogil:
+    """One slab's rows: one compiled loop per effect set (the flags' types), without
+    the terms a scene leaves out: viscosity, the pairwise force, and the continuity
+    density's rate with or without its diffusion."""
+    cdef double h2 = A.kp.h * A.kp.h, r2, mi, mj, ax, ay, az, fr
+    cdef double ri = 0.0, conv = 0.0, diff = 0.0, voli = 0.0
     cdef double d[3]
     cdef double G[3]
     cdef double* acc = A.acc
@@ -628,67 +692,90 @@ cdef inline long long accel_slab_t(int s, const HalfArgs* H, const AccelArgs* A,
         ax = 0.0
         ay = 0.0
         az = 0.0
+        if Rate_t is FlagOn:
+            ri = 0.0
+            if Diff_t is FlagOn:
+                voli = mi * A.irho[i]
         for k in range(H.hoffs[q], H.hoffs[q + 1]):
             j = H.nb[k]
             r2 = pair_r2(A.x, i, j, A.box, d)
             if r2 >= h2:
                 continue
-            pair_term(i, j, A, r2, d, G, do_visc, do_pf)
+            fr = pair_term(i, j, A, r2, d, G, visc, force)
             mj = A.m[j]
             ax += mj * G[0]
             ay += mj * G[1]
             az += mj * G[2]
+            if Rate_t is FlagOn:
+                rate_term(i, j, A, fr, d, diffusion, &conv, &diff)
+                ri += mj * conv
+                if Diff_t is FlagOn:
+                    ri += A.dhc2 * (mj * A.irho[j]) * diff
             if A.phase[j] == 0:
                 npairs += 2
                 if H.slab[j] <= s + 1:
                     acc[3 * j] -= mi * G[0]
                     acc[3 * j + 1] -= mi * G[1]
                     acc[3 * j + 2] -= mi * G[2]
+                    if Rate_t is FlagOn:
+                        A.drho[j] += mi * conv
+                        if Diff_t is FlagOn:
+                            A.drho[j] -= A.dhc2 * voli * diff
             else:
                 npairs += 1
         acc[3 * i] += ax
         acc[3 * i + 1] += ay
         acc[3 * i + 2] += az
+        if Rate_t is FlagOn:
+            A.drho[i] += ri
     if s == H.nslab - 1:
         for q in range(H.nwrap):
             i = H.query[H.wrap_q[q]]
             j = H.nb[H.wrap_k[q]]
             r2 = pair_r2(A.x, i, j, A.box, d)
             if r2 < h2:
-                pair_term(i, j, A, r2, d, G, do_visc, do_pf)
+                fr = pair_term(i, j, A, r2, d, G, visc, force)
                 mi = A.m[i]
                 acc[3 * j] -= mi * G[0]
                 acc[3 * j + 1] -= mi * G[1]
                 acc[3 * j + 2] -= mi * G[2]
+                if Rate_t is FlagOn:
+                    rate_term(i, j, A, fr, d, diffusion, &conv, &diff)
+                    A.drho[j] += mi * conv
+                    if Diff_t is FlagOn:
+                        A.drho[j] -= A.dhc2 * (mi * A.irho[i]) * diff
     return npairs
 
 
-cdef long long accel_slab_p(int s, const HalfArgs* H, const AccelArgs* A) noexcept nogil:
-    return accel_slab_t(s, H, A, False, False)
-
-
-cdef long long accel_slab_pv(int s, const HalfArgs* H, const AccelArgs* A) noexcept nogil:
-    return accel_slab_t(s, H, A, True, False)
-
-
-cdef long long accel_slab_pf(int s, const HalfArgs* H, const AccelArgs* A) noexcept nogil:
-    return accel_slab_t(s, H, A, False, True)
-
-
-cdef long long accel_slab_pvf(int s, const HalfArgs* H, const AccelArgs* A) noexcept nogil:
-    return accel_slab_t(s, H, A, True, True)
-
-
 cdef long long accel_slab(int s, const HalfArgs* H, const AccelArgs* A) noexcept nogil:
-    """Dispatch to the loop of the scene's effect set (pressure always; viscosity and
-    the pairwise force when declared)."""
+    """Dispatch to the loop of the scene's effect set (pressure always; viscosity, the
+    pairwise force and the continuity rate with or without diffusion when declared)."""
+    cdef FlagOn on
+    cdef FlagOff off
+    cdef int rate = 0 if A.drho == NULL else (2 if A.dhc2 != 0.0 else 1)
     if A.do_visc:
         if A.do_pf:
-            return accel_slab_pvf(s, H, A)
-        return accel_slab_pv(s, H, A)
+            if rate == 0:
+                return accel_slab_t(s, H, A, on, on, off, off)
+            if rate == 1:
+                return accel_slab_t(s, H, A, on, on, on, off)
+            return accel_slab_t(s, H, A, on, on, on, on)
+        if rate == 0:
+            return accel_slab_t(s, H, A, on, off, off, off)
+        if rate == 1:
+            return accel_slab_t(s, H, A, on, off, on, off)
+        return accel_slab_t(s, H, A, on, off, on, on)
     if A.do_pf:
-        return accel_slab_pf(s, H, A)
-    return accel_slab_p(s, H, A)
+        if rate == 0:
+            return accel_slab_t(s, H, A, off, on, off, off)
+        if rate == 1:
+            return accel_slab_t(s, H, A, off, on, on, off)
+        return accel_slab_t(s, H, A, off, on, on, on)
+    if rate == 0:
+        return accel_slab_t(s, H, A, off, off, off, off)
+    if rate == 1:
+        return accel_slab_t(s, H, A, off, off, on, off)
+    return accel_slab_t(s, H, A, off, off, on, on)
 
 
 def accelerations_half(double[:, ::1] x, double[:, ::1] vest, double[::1] rho,
@@ -696,11 +783,20 @@ def accelerations_half(double[:, ::1] x, double[:, ::1] vest, double[::1] rho,
                        int[::1] query, long long[::1] hoffs, int[::1] hnb, int[::1] slab,
                        long long[::1] slab_rows, long long[::1] wrap_k,
                        long long[::1] wrap_q, CKernel kernel, CBox box, double mu,
-                       CForce force, g, double[:, ::1] acc, int n_threads=1):
+                       CForce force, g, double[:, ::1] acc, int n_threads=1,
+                       double[::1] drho=None, double[:, ::1] vwall=None,
+                       double delta_hc=0.0, double[:, ::1] body=None, double c2=0.0,
+                       double[::1] weight=None):
     """Eq 5 for the fluid rows over a half list (the terms of `accelerations`).
 
     Each fluid pair is evaluated once.  Returns the number of pairs within h,
     counted as the full rows count them (a fluid pair twice, a solid pair once).
+
+    Given ``drho`` (one entry per particle), the same pass also writes the continuity
+    density's rate of the fluid rows: `continuity_rate` at these positions (no
+    offset, back = 0) with the velocities vest (a solid: its wall velocity ``vwall``),
+    ``delta_hc`` [m^2/s], ``body``, ``c2`` and ``weight`` as there.  The pair terms
+    share the separation vector and the kernel derivative of the momentum's pair.
     """
     cdef Py_ssize_t nq = query.shape[0], q
     if nq == 0:
@@ -740,6 +836,33 @@ def accelerations_half(double[:, ::1] x, double[:, ::1] vest, double[::1] rho,
     cdef double* ap = &acc[0, 0]
     cdef long long npairs = 0
     cdef int i, colour, t, ncol
+    A.drho = NULL
+    A.vwall = NULL
+    A.dhc2 = 0.0
+    A.bf = NULL
+    A.half_ic2 = 0.0
+    A.wd = NULL
+    if drho is not None:
+        if drho.shape[0] < n or vwall is None or vwall.shape[0] < n:
+            raise ValueError("accelerations_half: drho and vwall need one entry per "
+                             "particle")
+        if not delta_hc >= 0.0:
+            raise ValueError("accelerations_half: delta_hc must be >= 0")
+        A.drho = &drho[0]
+        A.vwall = vec_ptr(vwall)
+        A.dhc2 = 2.0 * delta_hc
+        if body is not None and delta_hc > 0.0:
+            if body.shape[0] < n or not c2 > 0.0:
+                raise ValueError("accelerations_half: body needs one row per particle "
+                                 "and c2 > 0")
+            A.bf = vec_ptr(body)
+            A.half_ic2 = 0.5 / c2
+        if weight is not None and delta_hc > 0.0:
+            if weight.shape[0] < n:
+                raise ValueError("accelerations_half: weight needs one entry per "
+                                 "particle")
+            A.wd = sca_ptr(weight)
+    cdef double* dp = A.drho
     with nogil:
         for jj in prange(n, num_threads=n_threads, schedule="static"):
             irho[jj] = 1.0 / rho[jj]
@@ -750,6 +873,8 @@ def accelerations_half(double[:, ::1] x, double[:, ::1] vest, double[::1] rho,
             ap[3 * i] = 0.0
             ap[3 * i + 1] = 0.0
             ap[3 * i + 2] = 0.0
+            if dp != NULL:
+                dp[i] = 0.0
         for colour in range(2):
             ncol = (H.nslab - colour + 1) // 2
             for t in prange(ncol, num_threads=n_threads, schedule="dynamic", chunksize=1):

@@ -34,9 +34,10 @@ from .simulation import Simulation
 def build_case(n: int = 40, dx: float = 2e-4, threads: int = 1, seed: int = 0,
                pf: bool = True, half_list: bool = True, shear: float = 0.0,
                density: str = "summation", diffusion: float = 0.1,
-               diffusion_form: str = "uniform") -> Simulation:
+               diffusion_form: str = "uniform", integration: str = "midpoint") -> Simulation:
     """The bench box; `shear` [m/s] adds v_x = shear sin(2 pi z / L); `density`,
-    `diffusion` and `diffusion_form` as in :class:`Simulation`."""
+    `diffusion`, `diffusion_form` and `integration` (the continuity density's) as in
+    :class:`Simulation`."""
     rng = np.random.default_rng(seed)
     g = (np.arange(n) + 0.5) * dx
     x = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
@@ -50,14 +51,17 @@ def build_case(n: int = 40, dx: float = 2e-4, threads: int = 1, seed: int = 0,
     return Simulation(ps, Domain([0, 0, 0], [L, L, L], [True] * 3),
                       WendlandC2(h=support_from_n(dx)), Tait(c=10.0), mu=1.296e-3,
                       force=force, n_threads=threads, half_list=half_list, density=density,
-                      density_diffusion=diffusion, density_diffusion_form=diffusion_form)
+                      density_diffusion=diffusion, density_diffusion_form=diffusion_form,
+                      density_integration=integration)
 
 
 def run_case(n: int, threads: int, steps: int, pf: bool = True,
              half_list: bool = True, shear: float = 0.0, density: str = "summation",
-             diffusion: float = 0.1, diffusion_form: str = "uniform") -> dict:
+             diffusion: float = 0.1, diffusion_form: str = "uniform",
+             integration: str = "midpoint") -> dict:
     sim = build_case(n, threads=threads, pf=pf, half_list=half_list, shear=shear,
-                     density=density, diffusion=diffusion, diffusion_form=diffusion_form)
+                     density=density, diffusion=diffusion, diffusion_form=diffusion_form,
+                     integration=integration)
     sim.attach()
     sim.run(n_steps=5)  # warm-up
     b0 = sim.nlist.n_builds
@@ -84,6 +88,7 @@ def run_case(n: int, threads: int, steps: int, pf: bool = True,
         "half_list": half_list, "shear_m_s": shear, "list_build_s": build_s[0],
         "density": density, "diffusion": diffusion if density == "continuity" else None,
         "diffusion_form": diffusion_form if density == "continuity" else None,
+        "integration": integration if density == "continuity" else None,
         "particle_steps_per_s": nf * steps / wall,
         "particle_steps_per_s_per_thread": nf * steps / wall / threads,
         "pairs_per_s": pairs / wall,
@@ -144,6 +149,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--diffusion-form", choices=("uniform", "balanced"), default="uniform",
                     help="with --density continuity (default uniform; balanced costs "
                     "one more pair pass)")
+    ap.add_argument("--integration", choices=("midpoint", "verlet"), default="midpoint",
+                    help="with --density continuity: 'midpoint' (default; the rate in a "
+                    "pass of its own) or 'verlet' (the rate in the momentum pass: one "
+                    "pair pass per step, as LAMMPS's deck)")
     ap.add_argument("--json", help="write results to this file")
     ap.add_argument("--effects", action="store_true",
                     help="the cost per step of each effect of a scene instead "
@@ -159,7 +168,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"machine: {platform.processor() or platform.machine()}, "
           f"{_core.max_threads()} OpenMP threads available, OpenMP={_core.openmp_enabled()}")
     if a.density == "continuity":
-        print(f"density: continuity, diffusion delta = {a.diffusion:g} ({a.diffusion_form})")
+        print(f"density: continuity ({a.integration}), diffusion delta = {a.diffusion:g} "
+              f"({a.diffusion_form})")
     results = []
     flows = [("still", 0.0)] + ([("flow", a.shear)] if a.shear > 0 else [])
     for t in a.threads:
@@ -168,7 +178,7 @@ def main(argv: list[str] | None = None) -> int:
             for half in (True,) if a.no_full else (True, False):
                 r = run_case(a.n, t, a.steps, pf=not a.no_pf, half_list=half, shear=u,
                              density=a.density, diffusion=a.diffusion,
-                             diffusion_form=a.diffusion_form)
+                             diffusion_form=a.diffusion_form, integration=a.integration)
                 r["flow"] = flow
                 runs[half] = r
                 results.append(r)

@@ -23,7 +23,10 @@ FIELDS: dict[str, tuple[tuple[int, ...], type]] = {
     "phase": ((), np.int8),       # FLUID or SOLID
     "id": ((), np.int64),         # persistent particle id
     "rho_ss": ((), np.float64),   # solid-solid density part of a fixed solid (NaN: unknown)
+    "drho": ((), np.float64),     # continuity density's rate D rho/Dt [kg/m^3/s]
 }
+#: fields an older checkpoint may lack, and the value they start from
+OPTIONAL_FIELDS: dict[str, float] = {"drho": 0.0}
 
 
 class ParticleSet:
@@ -64,6 +67,7 @@ class ParticleSet:
             "phase": np.broadcast_to(phase, (n,)),
             "id": np.arange(self.next_id, self.next_id + n, dtype=np.int64),
             "rho_ss": np.full(n, np.nan),
+            "drho": np.zeros(n),
         }
         start = len(self)
         for name, (_, dtype) in FIELDS.items():
@@ -100,6 +104,9 @@ class ParticleSet:
     def set_arrays(self, arrays: dict[str, np.ndarray], next_id: int) -> None:
         n = len(arrays["x"])
         for name, (shape, dtype) in FIELDS.items():
+            if name not in arrays and name in OPTIONAL_FIELDS:
+                setattr(self, name, np.full((n, *shape), OPTIONAL_FIELDS[name], dtype=dtype))
+                continue
             arr = np.array(arrays[name], dtype=dtype, order="C", copy=True)
             if arr.shape != (n, *shape):
                 raise ValueError(f"particle array {name!r} has shape {arr.shape}")

@@ -42,6 +42,8 @@ DIFFUSION_NEAR_SURFACE = ("diffuse", "bulk")
 DIFFUSION_FORMS = ("uniform", "balanced")
 #: the density models of ``Simulation(density=...)``
 DENSITY_MODELS = ("summation", "continuity")
+#: how the continuity density is advanced in time (``Simulation(density_integration=)``)
+DENSITY_INTEGRATIONS = ("midpoint", "verlet")
 
 
 def resolve_threads(n_threads: int | None) -> int:
@@ -126,6 +128,19 @@ class Simulation:
         the integrator's predict and correct) at the pair positions of mid-step, so the
         density follows the actual move, whatever set the velocity (an inlet, a
         piston).
+    density_integration : how the continuity density is advanced (only with
+        ``"continuity"``).  ``"midpoint"`` (default): as above, its rate in a pass of
+        its own over the pairs before the momentum pass, so the pressure of a step sees
+        the density of the move it made.  ``"verlet"``: the rate is computed in the
+        momentum pass, at the new positions with the velocities of the viscous term
+        (vest; a solid's wall velocity), and the density is advanced as Eq 20 advances
+        the velocity: predicted rho~ = rho^n + dt R^n before the pass (its pressure is
+        the pass's), corrected to rho^{n+1} = rho^n + dt (R^n + R^{n+1})/2 after it
+        (LAMMPS's ``fix sph`` does the same with a half-step prediction).  One pair
+        pass per step instead of two (the balanced form's body pass still runs); the
+        pressure lags the move by the predictor's error, O(dt^2) per step.  The rate
+        R is a particle array (``particles.drho``) carried through reorderings,
+        insertions and checkpoints.
     density_diffusion : delta of the density diffusion term of Molteni & Colagrossi
         (2009), delta h_s c sum_j 2 (rho_j - rho_i) (x_ji . grad_i W_ij)/r^2 m_j/rho_j
         over the fluid neighbours, with h_s = h/2 the smoothing length of a support h
@@ -177,6 +192,7 @@ class Simulation:
         density_diffusion: float = 0.1,
         density_diffusion_form: str = "balanced",
         density_diffusion_near_surface: str = "diffuse",
+        density_integration: str = "midpoint",
     ) -> None:
         if mu < 0 or not math.isfinite(mu):
             raise ParameterError(f"mu: must be >= 0 Pa s, got {mu!r}")
@@ -191,6 +207,10 @@ class Simulation:
             raise ParameterError("density_diffusion_near_surface: must be one of "
                                  f"{', '.join(DIFFUSION_NEAR_SURFACE)}, got "
                                  f"{density_diffusion_near_surface!r}")
+        if density_integration not in DENSITY_INTEGRATIONS:
+            raise ParameterError("density_integration: must be one of "
+                                 f"{', '.join(DENSITY_INTEGRATIONS)}, got "
+                                 f"{density_integration!r}")
         if not (density_diffusion >= 0 and math.isfinite(density_diffusion)):
             raise ParameterError("density_diffusion: must be a finite number >= 0, got "
                                  f"{density_diffusion!r}")
@@ -198,10 +218,14 @@ class Simulation:
         self.density_diffusion = float(density_diffusion)
         self.density_diffusion_form = density_diffusion_form
         self.density_diffusion_near_surface = density_diffusion_near_surface
+        self.density_integration = density_integration
+        #: the continuity density's rate rides in the momentum pass
+        self._rate_in_force_pass = density == "continuity" and density_integration == "verlet"
+        self._drho_new: np.ndarray | None = None  # this pass's rate, "verlet" [kg/m^3/s]
+        self._rate_jump: np.ndarray | None = None  # its change by the wall's jumps
         self._diff_weight: np.ndarray | None = None   # per particle, near_surface "bulk"
         self._bulk_w_rows: np.ndarray | None = None   # this density update's bulk weights
         self._body: np.ndarray | None = None     # g + pairwise acceleration [m/s^2]
-        self._drho: np.ndarray | None = None   # D rho/Dt over the last step [kg/m^3/s]
         self._rho_scratch: np.ndarray | None = None   # the walls' summation, continuity
         self._step_dt: float | None = None       # dt of the step in progress [s]
         self.particles = particles
@@ -247,8 +271,9 @@ class Simulation:
         if self.density == "continuity":
             where = ("" if self.density_diffusion_near_surface == "diffuse"
                      else ", in the bulk only")
-            eff.append(f"continuity density (diffusion delta={self.density_diffusion:g}, "
-                       f"{self.density_diffusion_form}{where})")
+            eff.append(f"continuity density ({self.density_integration}, diffusion "
+                       f"delta={self.density_diffusion:g}, {self.density_diffusion_form}"
+                       f"{where})")
         if self.mu > 0:
             eff.append(f"viscosity (Morris 1997, mu={self.mu:g} Pa s)")
         if self.force is not None:
@@ -391,7 +416,11 @@ class Simulation:
             _core.summation_density(ps.x, ps.m, fl.query, fl.offsets, fl.nbrs, self.ckernel,
                                     self.domain.cbox, ps.rho, None, True, self.n_threads)
         if continuity and self._step_dt is not None:
-            self._continuity_step(self._step_dt)
+            if self._rate_in_force_pass:   # the predictor; the pass gives the new rate
+                f = fl.query
+                ps.rho[f] += self._step_dt * ps.drho[f]
+            else:
+                self._continuity_step(self._step_dt)
         if self.eos.bulk_tension:
             self._bulk_tension_pressure()
         else:
@@ -406,9 +435,26 @@ class Simulation:
         (positions back by dt/2 along v, the velocity the particles moved with over the
         step: the midpoint rule, consistent with the move whatever set v)."""
         ps, fl = self.particles, self.nlist.fluid
+        dhc, body, weight = self._diffusion_terms()
+        half = self.nlist.half
+        if half is not None:
+            _core.continuity_rate_half(ps.x, ps.v, ps.rho, ps.m, ps.phase, fl.query,
+                                       *half.args(), self.ckernel, self.domain.cbox,
+                                       0.5 * dt, dhc, ps.drho, self.n_threads, body,
+                                       self.eos.c ** 2, weight)
+        else:
+            _core.continuity_rate(ps.x, ps.v, ps.rho, ps.m, ps.phase, fl.query, fl.offsets,
+                                  fl.nbrs, self.ckernel, self.domain.cbox, 0.5 * dt, dhc,
+                                  ps.drho, self.n_threads, body, self.eos.c ** 2,
+                                  weight)
+        ps.rho[fl.query] += dt * ps.drho[fl.query]
+
+    def _diffusion_terms(self) -> tuple[float, np.ndarray | None, np.ndarray | None]:
+        """delta h_s c [m^2/s] of the density diffusion, the balanced form's body
+        acceleration (None: uniform) and the per-particle weight (None: every pair), at
+        the current positions."""
+        ps, fl = self.particles, self.nlist.fluid
         n = len(ps)
-        if self._drho is None or len(self._drho) != n:
-            self._drho = np.zeros(n)
         dhc = self.density_diffusion * 0.5 * self.h * self.eos.c
         body = None
         if dhc > 0 and self.density_diffusion_form != "uniform":
@@ -427,18 +473,7 @@ class Simulation:
         weight = None
         if dhc > 0 and self.density_diffusion_near_surface == "bulk":
             weight = self._diffusion_weight()
-        half = self.nlist.half
-        if half is not None:
-            _core.continuity_rate_half(ps.x, ps.v, ps.rho, ps.m, ps.phase, fl.query,
-                                       *half.args(), self.ckernel, self.domain.cbox,
-                                       0.5 * dt, dhc, self._drho, self.n_threads, body,
-                                       self.eos.c ** 2, weight)
-        else:
-            _core.continuity_rate(ps.x, ps.v, ps.rho, ps.m, ps.phase, fl.query, fl.offsets,
-                                  fl.nbrs, self.ckernel, self.domain.cbox, 0.5 * dt, dhc,
-                                  self._drho, self.n_threads, body, self.eos.c ** 2,
-                                  weight)
-        ps.rho[fl.query] += dt * self._drho[fl.query]
+        return dhc, body, weight
 
     def _bulk_weight(self, rows: np.ndarray | None = None) -> np.ndarray:
         """The bulk tension's weight of the distance to the free surface (0 there, 1 in
@@ -490,6 +525,41 @@ class Simulation:
         other = (ps.phase[j] == FLUID) & ~moved_mask[j]     # a moved j sums its own row
         np.add.at(ps.rho, j[other], ps.m[i[other]] * dw[other])
 
+    def _continuity_rate_jumps(self, x_old: np.ndarray, vest_old: np.ndarray,
+                               moved_mask: np.ndarray) -> None:
+        """``density_integration = "verlet"``: the pass after the wall takes the rate at
+        the positions and velocities the wall gave (a bounce-back moves a particle and
+        reverses its velocity), but the step's trapezoid needs the rate at the end of
+        the move, before the jump.  The change of each convective pair term of a moved
+        particle between the two states (its own row and each fluid neighbour's part)
+        is kept in ``_rate_jump`` and taken off the new rate in the corrector (else
+        every bounce costs an O(1) error in dt/2 R, a first-order error over a run).
+        The diffusion's part is left at the new positions."""
+        ps, fl = self.particles, self.nlist.fluid
+        moved = np.flatnonzero(moved_mask[fl.query])
+        if len(moved) == 0:
+            return
+        k0, k1 = fl.offsets[moved], fl.offsets[moved + 1]
+        counts = k1 - k0
+        i = np.repeat(fl.query[moved], counts)
+        ks = np.repeat(k0 - (counts.cumsum() - counts), counts) + np.arange(counts.sum())
+        j = fl.nbrs[ks]
+        solid_j = (ps.phase[j] != FLUID)[:, None]
+        box = self.domain
+
+        def conv(x: np.ndarray, vest: np.ndarray) -> np.ndarray:
+            d = box.minimum_image(x[i] - x[j])
+            uj = np.where(solid_j, ps.v[j], vest[j])
+            fr = self.ckernel.fr(np.linalg.norm(d, axis=1))
+            return fr * np.einsum("ij,ij->i", vest[i] - uj, d)
+
+        dc = conv(ps.x, ps.vest) - conv(x_old, vest_old)
+        jump = np.zeros(len(ps))
+        np.add.at(jump, i, ps.m[j] * dc)
+        other = (ps.phase[j] == FLUID) & ~moved_mask[j]     # a moved j sums its own row
+        np.add.at(jump, j[other], ps.m[i[other]] * dc[other])
+        self._rate_jump = jump
+
     def _bulk_tension_pressure(self) -> None:
         """``tension = "bulk"``: the Tait pressure, its tension weighted by the distance
         to the free surface (:mod:`pysph_frac.surface`).  The surface is looked for only
@@ -504,16 +574,38 @@ class Simulation:
 
     def update_accelerations(self) -> None:
         ps, fl, half = self.particles, self.nlist.fluid, self.nlist.half
+        rate = self._rate_in_force_pass
+        if rate:
+            n = len(ps)
+            if self._drho_new is None or len(self._drho_new) != n:
+                self._drho_new = np.zeros(n)
+            dhc, body, weight = self._diffusion_terms()
         if half is not None:
-            self.n_pairs = _core.accelerations_half(
-                ps.x, ps.vest, ps.rho, ps.p, ps.m, ps.phase, fl.query, *half.args(),
-                self.ckernel, self.domain.cbox, self.mu, self.cforce, self.gravity, ps.a,
-                self.n_threads)
+            if rate:
+                self.n_pairs = _core.accelerations_half(
+                    ps.x, ps.vest, ps.rho, ps.p, ps.m, ps.phase, fl.query, *half.args(),
+                    self.ckernel, self.domain.cbox, self.mu, self.cforce, self.gravity,
+                    ps.a, self.n_threads, self._drho_new, ps.v, dhc, body,
+                    self.eos.c ** 2, weight)
+            else:
+                self.n_pairs = _core.accelerations_half(
+                    ps.x, ps.vest, ps.rho, ps.p, ps.m, ps.phase, fl.query, *half.args(),
+                    self.ckernel, self.domain.cbox, self.mu, self.cforce, self.gravity,
+                    ps.a, self.n_threads)
         else:
             self.n_pairs = _core.accelerations(
                 ps.x, ps.vest, ps.rho, ps.p, ps.m, ps.phase, fl.query, fl.offsets, fl.nbrs,
                 self.ckernel, self.domain.cbox, self.mu, self.cforce, self.gravity, ps.a,
                 self.n_threads)
+            if rate:    # the full rows: the rate's own gather, at the same state
+                u = ps.vest.copy()
+                u[self.solid_idx] = ps.v[self.solid_idx]
+                _core.continuity_rate(ps.x, u, ps.rho, ps.m, ps.phase, fl.query, fl.offsets,
+                                      fl.nbrs, self.ckernel, self.domain.cbox, 0.0, dhc,
+                                      self._drho_new, self.n_threads, body,
+                                      self.eos.c ** 2, weight)
+        if rate and self._step_dt is None:   # set-up: the first rate, nothing to correct
+            ps.drho[fl.query] = self._drho_new[fl.query]
         if getattr(self.eos, "tic", False):
             self._tensile_control()
 
@@ -545,12 +637,17 @@ class Simulation:
         reuse = extrapolate and self._solid_w_valid
         jumps = self.density == "continuity" and len(sl.query) > 0
         x_before = ps.x.copy() if (reuse or jumps) else None
+        rate_jumps = jumps and self._rate_in_force_pass and self._step_dt is not None
+        vest_before = ps.vest.copy() if rate_jumps else None
+        self._rate_jump = None
         self.wall.apply(self)
         # which particles the wall moved (one comparison, for both uses below)
         moved = (np.any(ps.x != x_before, axis=1)
                  if x_before is not None and ps.x.shape == x_before.shape else None)
         if jumps and moved is not None:
             self._continuity_jumps(x_before, moved)
+            if rate_jumps:
+                self._continuity_rate_jumps(x_before, vest_before, moved)
         if extrapolate:
             if reuse and moved is not None:
                 _core.wall_velocity(ps.x, ps.vest, ps.v, sl.query, sl.offsets, sl.nbrs,
@@ -573,6 +670,8 @@ class Simulation:
         finally:
             self._step_dt = None
         self.integrator.correct(self, dt)
+        if self._rate_in_force_pass:
+            self._continuity_correct(dt)
         self.time += dt
         self.step += 1
         for src in self.sources:
@@ -580,6 +679,16 @@ class Simulation:
         self.dt = self.integrator.next_dt(self)
         if not math.isfinite(self.dt) or self.dt <= 0:
             raise FloatingPointError(f"time step became {self.dt!r} at step {self.step}")
+
+    def _continuity_correct(self, dt: float) -> None:
+        """``density_integration = "verlet"``: rho^{n+1} = rho~ + dt (R^{n+1} - R^n)/2
+        (= rho^n + dt (R^n + R^{n+1})/2, plus whatever the wall's jumps added), and the
+        new rate becomes the state's."""
+        ps, f = self.particles, self.nlist.fluid.query
+        new = self._drho_new[f]
+        end = new if self._rate_jump is None else new - self._rate_jump[f]
+        ps.rho[f] += 0.5 * dt * (end - ps.drho[f])
+        ps.drho[f] = new
 
     # -- running ------------------------------------------------------------------
     def add_reporter(self, reporter: Any) -> None:

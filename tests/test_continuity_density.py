@@ -184,12 +184,13 @@ def test_the_diffusion_smooths_a_density_bump(lattice, const):
     assert np.all(uniform == 0.0)
 
 
-def _tracking_error(periodic_box, const, dt):
+def _tracking_error(periodic_box, const, dt, integration="midpoint"):
     """Largest |change of the continuity density - change of the summation density| over
     1 ms of a disordered periodic box at Mach 0.4, relative to the largest change."""
     sim = periodic_box(n=10, perturb=0.1, v_sigma=0.3, seed=3, mu=1e-3,
                        eos=pf.Tait(rho0=const.RHO0, c=const.C, tension="full"),
                        density="continuity", density_diffusion=0.0,
+                       density_integration=integration,
                        integrator=pf.ModifiedVelocityVerlet(dt=dt))
     sim.attach()
     ps = sim.particles
@@ -205,14 +206,19 @@ def _tracking_error(periodic_box, const, dt):
     return np.max(np.abs(dc - ds)) / np.max(np.abs(ds)), np.max(np.abs(ds))
 
 
-def test_tracks_the_summation_density_to_second_order_in_dt(periodic_box, const):
+@pytest.mark.parametrize("integration", ["midpoint", "verlet"])
+def test_tracks_the_summation_density_to_second_order_in_dt(periodic_box, const,
+                                                            integration):
     """Without diffusion the continuity equation is the time derivative of the summation
     density, so the two change alike, and the difference is the time integration's error:
-    it falls 4x when dt is halved."""
-    e1, change = _tracking_error(periodic_box, const, 2e-5)
-    e2, _ = _tracking_error(periodic_box, const, 1e-5)
+    it falls 4x when dt is halved (the Verlet scheme's too: its rates at both ends of a
+    step take vest, which errs by -dt a/2 and +dt a/2 from the move's velocity, and the
+    errors cancel in the trapezoid)."""
+    e1, change = _tracking_error(periodic_box, const, 2e-5, integration)
+    e2, _ = _tracking_error(periodic_box, const, 1e-5, integration)
     assert change > 0.1 * const.RHO0          # the box was compressed and stretched by 14 %
-    assert e1 < 0.004                          # measured 0.17 %
+    # measured 0.17 % (midpoint), 0.99 % (Verlet: the same order, a constant 6x larger)
+    assert e1 < {"midpoint": 0.004, "verlet": 0.02}[integration]
     assert 3.0 < e1 / e2 < 5.0
 
 
@@ -225,18 +231,19 @@ def test_a_box_at_rest_keeps_its_density(periodic_box, const):
     assert np.max(np.abs(sim.particles.v)) < 1e-12
 
 
-def test_two_threads_bitwise_equal_to_one(slab, const):
+@pytest.mark.parametrize("integration", ["midpoint", "verlet"])
+def test_two_threads_bitwise_equal_to_one(slab, const, integration):
     if not pf.openmp_enabled():
         pytest.skip("built without OpenMP")
     runs = []
     for n in (1, 2):
-        sim = _slab_sim(slab, const, n_threads=n)
+        sim = _slab_sim(slab, const, n_threads=n, density_integration=integration)
         sim.run(n_steps=60)
         runs.append(sim)
     p1, p2 = runs[0].particles, runs[1].particles
     assert runs[0].nlist.n_builds > 2
     assert np.array_equal(p1.id, p2.id)
-    for name in ("x", "v", "rho", "p"):
+    for name in ("x", "v", "rho", "p", "drho"):
         assert np.array_equal(getattr(p1, name), getattr(p2, name)), name
 
 
@@ -288,20 +295,133 @@ def test_half_list_rate_equals_the_full_rows(lattice, const, form):
         assert np.array_equal(halves[0], halves[1])
 
 
-def test_checkpoint_restart_is_bitwise(slab, const, tmp_path):
+@pytest.mark.parametrize("form", ["none", "uniform", "balanced", "bulk weight"])
+def test_the_momentum_pass_rate_equals_the_full_rows(lattice, const, form):
+    """``density_integration = "verlet"``: the rate that `accelerations_half` writes in
+    the momentum pass is `continuity_rate` over the full rows at the same positions
+    (back = 0) with the velocities vest (a solid's wall velocity v), to round-off, and
+    the NumPy reference's; the accelerations are bitwise those of the pass without the
+    rate; bitwise the same on 1 and 2 threads.  A periodic z tall enough for several
+    slabs and wrap-around pairs, moving fluid, a solid wall, a density not uniform."""
+    from pysph_frac import _core
+
+    rng = np.random.default_rng(12)
+    n, nz = 8, 28
+    x = lattice((n, n, nz)) + rng.uniform(-0.1, 0.1, (n * n * nz, 3)) * const.DX
+    phase = np.where(lattice((n, n, nz))[:, 0] < 2 * const.DX, pf.SOLID, pf.FLUID)
+    ps = pf.ParticleSet.from_arrays(x, const.MASS, phase.astype(np.int8))
+    solid = ps.phase != pf.FLUID
+    ps.v[:] = rng.normal(0.0, 0.3, ps.v.shape)
+    ps.v[solid] = [0.05, 0.0, -0.02]                    # a moving wall
+    L = n * const.DX
+    dom = pf.Domain([0.0, 0.0, 0.0], [L, L, nz * const.DX], (True, True, True))
+    sim = pf.Simulation(ps, dom, pf.WendlandC2(h=const.H), pf.Tait(rho0=const.RHO0, c=const.C),
+                        dx=const.DX, n_threads=1, density="continuity", mu=const.MU,
+                        force=pf.PairwiseForce2019(s_ff=const.S_FF, s_sf=const.S_SF))
+    sim.attach()
+    ps, fl, half = sim.particles, sim.nlist.fluid, sim.nlist.half
+    solid = ps.phase != pf.FLUID                       # (attach reordered the particles)
+    assert half.n_slabs >= 4 and len(half.wrap_k) > 0
+    ps.rho[:] = const.RHO0 * (1.0 + 0.02 * rng.standard_normal(len(ps)))
+    ps.p[:] = rng.normal(0.0, 100.0, len(ps))
+    ps.vest[:] = ps.v + rng.normal(0.0, 0.05, ps.v.shape)
+    ps.vest[solid] = rng.normal(0.0, 0.2, (int(solid.sum()), 3))   # a ghost velocity
+    body = weight = None
+    dhc = 0.0 if form == "none" else 0.1 * 0.5 * sim.h * const.C
+    if form in ("balanced", "bulk weight"):
+        body = rng.normal(0.0, 50.0, ps.v.shape)
+    if form == "bulk weight":
+        weight = rng.uniform(0.0, 1.0, len(ps))
+    c2 = const.C ** 2
+    u = np.where(solid[:, None], ps.v, ps.vest)
+    full = np.zeros(len(ps))
+    _core.continuity_rate(ps.x, u, ps.rho, ps.m, ps.phase, fl.query, fl.offsets, fl.nbrs,
+                          sim.ckernel, sim.domain.cbox, 0.0, dhc, full, 1, body, c2, weight)
+    args = (ps.x, ps.vest, ps.rho, ps.p, ps.m, ps.phase, fl.query, *half.args(),
+            sim.ckernel, sim.domain.cbox, const.MU, sim.cforce, np.zeros(3))
+    plain = np.zeros_like(ps.a)
+    _core.accelerations_half(*args, plain, 1)
+    rates, accs = [], []
+    for threads in (1, 2):
+        acc, out = np.zeros_like(ps.a), np.full(len(ps), np.nan)
+        _core.accelerations_half(*args, acc, threads, out, ps.v, dhc, body, c2, weight)
+        rates.append(out)
+        accs.append(acc)
+    f = fl.query
+    scale = np.max(np.abs(full[f]))
+    assert scale > 0
+    assert np.max(np.abs(rates[0][f] - full[f])) < 1e-12 * scale
+    assert np.array_equal(accs[0], plain)
+    want = ref.continuity_rate(ps.x, u, ps.rho, ps.m, ps.phase, sim.h, ref.wendland_c2_dwdr,
+                               dhc, *_box(sim), body=body, c2=c2, weight=weight)
+    assert np.max(np.abs(rates[0][f] - want[f])) < 1e-9 * scale
+    if pf.openmp_enabled():
+        assert np.array_equal(rates[0], rates[1], equal_nan=True)   # solids: untouched
+        assert np.array_equal(accs[0], accs[1])
+
+
+def test_the_verlet_step_is_the_trapezoid(slab, const):
+    """One step of the Verlet scheme: the pass's pressure is the EOS of the predicted
+    density rho^n + dt R^n, the stored rate is the reference rate at the new positions
+    with vest, and rho^{n+1} = rho^n + dt (R^n + R^{n+1})/2 (no wall jumps here)."""
+    sim = _slab_sim(slab, const, density_diffusion_form="uniform",
+                    density_integration="verlet")
+    sim.run(n_steps=3)
+    ps = sim.particles
+    order = np.argsort(ps.id)
+    rho_n, r_n = ps.rho[order].copy(), ps.drho[order].copy()
+    dt = sim.dt
+    sim.run(n_steps=1)
+    ps = sim.particles
+    order = np.argsort(ps.id)
+    f = ps.phase[order] == pf.FLUID
+    pred = rho_n + dt * r_n
+    p_want = np.empty(len(ps))
+    sim.eos.apply(pred, np.flatnonzero(f).astype(np.int32), p_want, sim.eos.p_min, 1)
+    assert np.array_equal(ps.p[order][f], p_want[f])
+    r_new = ps.drho[order]
+    np.testing.assert_allclose(ps.rho[order][f], (rho_n + 0.5 * dt * (r_n + r_new))[f],
+                               rtol=1e-15, atol=0)
+    dhc = 0.1 * 0.5 * sim.h * sim.eos.c
+    u = np.where((ps.phase == pf.FLUID)[:, None], ps.vest, ps.v)
+    want = ref.continuity_rate(ps.x, u, pred[np.argsort(order)], ps.m, ps.phase, sim.h,
+                               ref.wendland_c2_dwdr, dhc, *_box(sim))[order]
+    scale = np.max(np.abs(want[f]))
+    assert scale > 0
+    assert np.max(np.abs(r_new[f] - want[f])) < 1e-9 * scale
+
+
+def test_an_old_checkpoint_without_the_rate_restarts(slab, const, tmp_path):
+    """A checkpoint written before the rate was a particle array lacks it: it loads,
+    and the rate starts from zero."""
+    sim = _slab_sim(slab, const)
+    sim.run(n_steps=5)
+    state = sim.get_state()
+    del state["arrays"]["drho"]
+    path = tmp_path / "old.h5"
+    save_checkpoint(path, state)
+    fresh = _slab_sim(slab, const)
+    fresh.set_state(load_checkpoint(path))
+    assert np.all(fresh.particles.drho == 0.0)
+    fresh.run(n_steps=2)
+    assert fresh.state_is_finite()
+
+
+@pytest.mark.parametrize("integration", ["midpoint", "verlet"])
+def test_checkpoint_restart_is_bitwise(slab, const, tmp_path, integration):
     n = 25
-    full = _slab_sim(slab, const)
+    full = _slab_sim(slab, const, density_integration=integration)
     full.run(n_steps=2 * n)
-    first = _slab_sim(slab, const)
+    first = _slab_sim(slab, const, density_integration=integration)
     first.run(n_steps=n)
     path = tmp_path / "c.h5"
     save_checkpoint(path, first.get_state())
-    fresh = _slab_sim(slab, const)
+    fresh = _slab_sim(slab, const, density_integration=integration)
     fresh.set_state(load_checkpoint(path))
     fresh.run(n_steps=n)
     a, b = full.particles, fresh.particles
     assert np.array_equal(a.id, b.id)
-    for name in ("x", "v", "rho", "p"):
+    for name in ("x", "v", "rho", "p", "drho"):
         assert np.array_equal(getattr(a, name), getattr(b, name)), name
     f = full.fluid_idx
     assert np.ptp(a.rho[f]) > 1.0            # the density did evolve
@@ -346,6 +466,11 @@ def test_each_density_model_runs_only_its_own_pass(periodic_box, const, monkeypa
     calls.update(continuity_rate_half=0, summation_density_half=0)
     periodic_box(n=8, v_sigma=0.1, density="continuity").run(n_steps=5)
     assert calls == {"continuity_rate_half": 5, "summation_density_half": 0}
+    # the Verlet scheme's rate rides in the momentum pass: no pass of its own
+    calls.update(continuity_rate_half=0, summation_density_half=0)
+    periodic_box(n=8, v_sigma=0.1, density="continuity",
+                 density_integration="verlet").run(n_steps=5)
+    assert calls == {"continuity_rate_half": 0, "summation_density_half": 0}
 
 
 def test_bad_density_options_are_refused(periodic_box):
@@ -356,6 +481,9 @@ def test_bad_density_options_are_refused(periodic_box):
     with pytest.raises(ParameterError, match="density_diffusion_near_surface: must be one "
                        "of diffuse, bulk"):
         periodic_box(n=6, density="continuity", density_diffusion_near_surface="none")
+    with pytest.raises(ParameterError, match="density_integration: must be one of "
+                       "midpoint, verlet"):
+        periodic_box(n=6, density="continuity", density_integration="euler")
 
 
 def test_bulk_only_diffusion_equals_reference(slab, const):
@@ -428,7 +556,8 @@ def _fluid_densities_by_id(sim, h):
     return summ[f][o], ps.rho[f][o]
 
 
-def test_tracks_the_summation_density_next_to_a_wall(slab, const):
+@pytest.mark.parametrize("integration", ["midpoint", "verlet"])
+def test_tracks_the_summation_density_next_to_a_wall(slab, const, integration):
     """Without diffusion the continuity density is the time derivative of the summation
     over fluid and solid neighbours also next to a wall, under a free surface and with
     the pair force on: the two change alike to the time integration's error (second
@@ -441,6 +570,7 @@ def test_tracks_the_summation_density_next_to_a_wall(slab, const):
                    force=pf.PairwiseForce2019(s_ff=const.S_FF, s_sf=const.S_SF),
                    wall=pf.ProximityRatioWall(), gravity=const.G,
                    density="continuity", density_diffusion=0.0,
+                   density_integration=integration,
                    integrator=pf.ModifiedVelocityVerlet(dt=dt))
         sim.attach()
         ids0 = np.sort(sim.particles.id[sim.fluid_idx])
@@ -451,7 +581,12 @@ def test_tracks_the_summation_density_next_to_a_wall(slab, const):
         ds, dc = s1 - s0, c1 - c0
         errs.append(np.max(np.abs(dc - ds)) / np.max(np.abs(ds)))
     assert np.max(np.abs(ds)) > 0.02 * const.RHO0
-    assert errs[0] < 0.002                     # measured 5.2e-4 (dt 2e-5), 1.3e-4 (1e-5)
+    # measured 5.2e-4 (dt 2e-5), 1.3e-4 (1e-5) midpoint; 9.5e-3, 2.3e-3 Verlet (its
+    # rates at the ends of a step take vest, whose error is the acceleration's change
+    # over a step: large in this Mach 0.4 box run at its stability limit).  Without
+    # the bounce-back's rate correction the Verlet error is of first order (1.65e-2,
+    # 7.9e-3)
+    assert errs[0] < {"midpoint": 0.002, "verlet": 0.02}[integration]
     assert 3.0 < errs[0] / errs[1] < 5.0
 
 

@@ -17,8 +17,10 @@ it with
 pysph_frac runs its full step (Tait, Morris, and the pairwise force, which LAMMPS
 does not have) with the summation density over the half list and over the full rows,
 and with the continuity density over the half list without diffusion (LAMMPS's deck
-has none): the same two pair passes per step as LAMMPS's continuity deck has one
-(the density rate and the momentum), plus its pairwise force.
+has none), integrated two ways: ``continuity`` (the midpoint rule: a pass for the
+density rate, then the momentum pass) and ``continuity-verlet`` (the rate in the
+momentum pass and the density advanced like the velocity, as LAMMPS's deck does: one
+pair pass per step), plus its pairwise force.
 Everything is timed in this one process, one after the other, and the ratios are
 printed with the machine and the thread/rank counts.
 
@@ -154,17 +156,18 @@ def run_lammps_ranks(n: int, steps: int, variant: str, ranks: int,
             return json.load(fh)
 
 
-#: pysph_frac's variants: (label, half list, density model)
-OURS = (("half list", True, "summation"), ("full rows", False, "summation"),
-        ("continuity", True, "continuity"))
+#: pysph_frac's variants: (label, half list, density model, its integration)
+OURS = (("half list", True, "summation", "midpoint"),
+        ("full rows", False, "summation", "midpoint"),
+        ("continuity", True, "continuity", "midpoint"),
+        ("continuity-verlet", True, "continuity", "verlet"))
 
 
-def run_ours(n: int, steps: int, threads: int, half: bool, shear: float = 0.0,
-             density: str = "summation") -> dict:
+def run_ours(n: int, steps: int, threads: int, label: str, shear: float = 0.0) -> dict:
     from pysph_frac.bench import run_case
+    half, density, integration = next(v[1:] for v in OURS if v[0] == label)
     r = run_case(n, threads, steps, half_list=half, shear=shear, density=density,
-                 diffusion=0.0)
-    label = next(lab for lab, hh, dd in OURS if hh == half and dd == density)
+                 diffusion=0.0, integration=integration)
     r.update(code="pysph_frac", variant=label)
     return r
 
@@ -195,11 +198,10 @@ def main(argv: list[str] | None = None) -> int:
           f"{os.cpu_count()} cores; OMP_NUM_THREADS per process = thread count below")
     rows = []
     for t in a.ranks:
-        ours = {lab: run_ours(a.n, a.steps, t, half, a.shear, dens)
-                for lab, half, dens in OURS}
+        ours = {v[0]: run_ours(a.n, a.steps, t, v[0], a.shear) for v in OURS}
         for r in ours.values():
             rows.append(r)
-            print(f"pysph_frac {r['variant']:10s} threads={t}: "
+            print(f"pysph_frac {r['variant']:17s} threads={t}: "
                   f"{r['particle_steps_per_s']:.3e} particle-steps/s "
                   f"({r['list_rebuilds']} list builds)")
         for v in variants:

@@ -231,6 +231,7 @@ class Scene:
             density_diffusion=c["density"]["diffusion"],
             density_diffusion_form=c["density"]["diffusion_form"],
             density_diffusion_near_surface=c["density"]["diffusion_near_surface"],
+            density_integration=c["density"]["integration"],
             force=self.component("force"),
             gravity=gravity,
             wall=self.component("wall"),

@@ -24,7 +24,12 @@ import numpy as np
 from ..geometry.lattice import box_lattice, sphere_lattice
 from ..health import HealthMonitor
 from ..params import Param
-from ..simulation import DENSITY_MODELS, DIFFUSION_FORMS, DIFFUSION_NEAR_SURFACE
+from ..simulation import (
+    DENSITY_INTEGRATIONS,
+    DENSITY_MODELS,
+    DIFFUSION_FORMS,
+    DIFFUSION_NEAR_SURFACE,
+)
 from ..sources import FEEDS
 
 #: Verlet skin as a fraction of h (matches VerletNeighbours' default).
@@ -166,6 +171,12 @@ _DENSITY = (
           "(which would pack that liquid tighter than its density says); costs the "
           "surface test per step", default="diffuse", kind="str",
           choices=DIFFUSION_NEAR_SURFACE),
+    Param("integration", "", "with model = 'continuity', how the density is advanced: "
+          "'midpoint' (its rate in a pass of its own, at the step's mid-point, so the "
+          "pressure sees the density of the move) or 'verlet' (the rate in the momentum "
+          "pass and the density advanced like the velocity: one pair pass fewer per "
+          "step, the pressure from a predicted density)", default="midpoint", kind="str",
+          choices=DENSITY_INTEGRATIONS),
 )
 _GRAVITY = (Param("g", "m/s^2", "gravitational acceleration", default=(0.0, 0.0, 0.0),
                   kind="vec3"),)
