@@ -20,15 +20,18 @@ and with the continuity density over the half list without diffusion (LAMMPS's d
 has none), integrated two ways: ``continuity`` (the midpoint rule: a pass for the
 density rate, then the momentum pass) and ``continuity-verlet`` (the rate in the
 momentum pass and the density advanced like the velocity, as LAMMPS's deck does: one
-pair pass per step), plus its pairwise force.
-Everything is timed in this one process, one after the other, and the ratios are
-printed with the machine and the thread/rank counts.
+pair pass per step), plus its pairwise force; and the Verlet variant without the
+pairwise force, which is LAMMPS's deck term for term.
+Everything is timed in this one process, one after the other, in alternating rounds
+(the best round of each case is compared, so a slow spell of a shared machine does
+not pick a winner), and the ratios are printed with the machine and the thread/rank
+counts.
 
 Needs the optional extra ``bench`` (``pip install .[bench]``: the lammps and mpich
 wheels).  Two ranks run LAMMPS under the wheel's mpiexec in a child process.
 
     python benchmarks/peers/lammps.py [--n 40] [--steps 20] [--ranks 1 2] [--shear U]
-                                      [--json F]
+                                      [--repeat 3] [--json F]
 """
 
 from __future__ import annotations
@@ -156,17 +159,20 @@ def run_lammps_ranks(n: int, steps: int, variant: str, ranks: int,
             return json.load(fh)
 
 
-#: pysph_frac's variants: (label, half list, density model, its integration)
-OURS = (("half list", True, "summation", "midpoint"),
-        ("full rows", False, "summation", "midpoint"),
-        ("continuity", True, "continuity", "midpoint"),
-        ("continuity-verlet", True, "continuity", "verlet"))
+#: pysph_frac's variants: (label, half list, density model, its integration, pair force)
+OURS = (("half list", True, "summation", "midpoint", True),
+        ("full rows", False, "summation", "midpoint", True),
+        ("continuity", True, "continuity", "midpoint", True),
+        ("continuity-verlet", True, "continuity", "verlet", True),
+        # LAMMPS's deck term for term: Tait, Morris, the continuity density in the
+        # force loop, no pairwise force
+        ("verlet, no pair force", True, "continuity", "verlet", False))
 
 
 def run_ours(n: int, steps: int, threads: int, label: str, shear: float = 0.0) -> dict:
     from pysph_frac.bench import run_case
-    half, density, integration = next(v[1:] for v in OURS if v[0] == label)
-    r = run_case(n, threads, steps, half_list=half, shear=shear, density=density,
+    half, density, integration, pf = next(v[1:] for v in OURS if v[0] == label)
+    r = run_case(n, threads, steps, pf=pf, half_list=half, shear=shear, density=density,
                  diffusion=0.0, integration=integration)
     r.update(code="pysph_frac", variant=label)
     return r
@@ -184,6 +190,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--shear", type=float, default=0.0,
                     help="shear-flow amplitude U [m/s] (pysph_frac.bench 'flow': 1.0); "
                          "0: the still box")
+    ap.add_argument("--repeat", type=int, default=3,
+                    help="alternating rounds of every case; the best of each is compared")
     ap.add_argument("--json", help="write the results to this file")
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
@@ -195,24 +203,36 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     variants = [a.variant] if a.variant else ["continuity", "summation", "continuity5"]
     print(f"machine: {platform.machine()} {platform.processor()}, "
-          f"{os.cpu_count()} cores; OMP_NUM_THREADS per process = thread count below")
+          f"{os.cpu_count()} cores; OMP_NUM_THREADS per process = thread count below; "
+          f"best of {a.repeat} alternating rounds")
     rows = []
     for t in a.ranks:
-        ours = {v[0]: run_ours(a.n, a.steps, t, v[0], a.shear) for v in OURS}
-        for r in ours.values():
-            rows.append(r)
-            print(f"pysph_frac {r['variant']:17s} threads={t}: "
-                  f"{r['particle_steps_per_s']:.3e} particle-steps/s "
-                  f"({r['list_rebuilds']} list builds)")
+        # every round runs every case once, one after the other: a slow spell of a
+        # shared machine then slows one round of each, and the best round of each
+        # case is compared (the spread is printed beside it)
+        runs: dict[str, list[dict]] = {}
+        for _ in range(a.repeat):
+            for v in OURS:
+                runs.setdefault(v[0], []).append(run_ours(a.n, a.steps, t, v[0], a.shear))
+            for v in variants:
+                runs.setdefault("LAMMPS " + v, []).append(
+                    run_lammps_ranks(a.n, a.steps, v, t, a.shear))
+        best = {}
+        for key, rs in runs.items():
+            b = max(rs, key=lambda r: r["particle_steps_per_s"])
+            b["rounds"] = [r["particle_steps_per_s"] for r in rs]
+            best[key] = b
+            rows.append(b)
+            lo, hi = min(b["rounds"]), max(b["rounds"])
+            name = key if key.startswith("LAMMPS") else f"pysph_frac {key}"
+            print(f"{name:30s} threads/ranks={t}: {b['particle_steps_per_s']:.3e} "
+                  f"particle-steps/s (rounds {lo:.3e}-{hi:.3e}; "
+                  f"{b['list_rebuilds']} list builds)")
         for v in variants:
-            lr = run_lammps_ranks(a.n, a.steps, v, t, a.shear)
-            rows.append(lr)
-            print(f"LAMMPS {v:11s} ranks={lr['ranks']}: "
-                  f"{lr['particle_steps_per_s']:.3e} particle-steps/s "
-                  f"({lr['list_rebuilds']} list builds)")
-            for r in ours.values():
-                print(f"  ratio pysph_frac ({r['variant']}) / LAMMPS {v}: "
-                      f"{r['particle_steps_per_s'] / lr['particle_steps_per_s']:.2f}")
+            lr = best["LAMMPS " + v]
+            for lab, *_ in OURS:
+                print(f"  ratio pysph_frac ({lab}) / LAMMPS {v}: "
+                      f"{best[lab]['particle_steps_per_s'] / lr['particle_steps_per_s']:.2f}")
     if a.json:
         with open(a.json, "w") as fh:
             json.dump(rows, fh, indent=2)
