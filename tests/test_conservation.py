@@ -77,11 +77,11 @@ def _internal_energy(eos, rho):
     return np.where(rho < r0, 0.0, e) if eos.tension == "none" else e
 
 
-def _energy_run(periodic_box, const, dt, n_steps, every, tension="none"):
+def _energy_run(periodic_box, const, dt, n_steps, every, tension="none", **kw):
     force = pf.PairwiseForce2019(s_ff=const.S_FF)
     sim = periodic_box(n=10, perturb=0.05, v_sigma=0.05, seed=1, mu=0.0, force=force,
                        eos=pf.Tait(rho0=const.RHO0, c=const.C, tension=tension),
-                       integrator=pf.ModifiedVelocityVerlet(dt=dt))
+                       integrator=pf.ModifiedVelocityVerlet(dt=dt), **kw)
     sim.attach()
     U = _pair_potential(force, sim.h, const.S_FF)
     dom = sim.domain
@@ -122,6 +122,26 @@ def test_energy_conserved_without_viscosity(periodic_box, const, tension):
     d2, *_ = _energy_run(periodic_box, const, 2e-5, int(round(t_end / 2e-5)), 25, tension)
     ratio = np.max(np.abs(d2)) / err1
     assert 2.5 < ratio < 6.0
+
+
+@pytest.mark.parametrize("integration", ["midpoint", "verlet"])
+def test_energy_conserved_with_the_continuity_density(periodic_box, const, integration):
+    """The continuity rate sum_j m_j v_ij . grad W is the pairing of the symmetric
+    pressure term, so the inviscid model with the continuity density (no diffusion)
+    conserves E = KE + sum m e(rho) + the pair potential too, to second order in dt,
+    whether the rate has its own pass (midpoint) or rides in the momentum pass
+    (Verlet)."""
+    t_end = 2e-3  # s
+    kw = dict(density="continuity", density_diffusion=0.0, density_integration=integration)
+    d1, ke0, e0, kes, sim = _energy_run(periodic_box, const, 1e-5, 200, 25, "full", **kw)
+    assert sim.nlist.n_builds > 2
+    assert np.max(kes) > 2.0 * ke0
+    err1 = np.max(np.abs(d1))
+    assert err1 < 1e-2 * ke0            # measured 1.1e-3 (midpoint), 4.8e-4 (Verlet)
+    d2, *_ = _energy_run(periodic_box, const, 2e-5, int(round(t_end / 2e-5)), 25, "full",
+                         **kw)
+    ratio = np.max(np.abs(d2)) / err1
+    assert 2.5 < ratio < 6.0            # measured 3.98, 3.92
 
 
 @pytest.mark.parametrize("shape", ["shigorina2019", "tartakovsky2016"])
