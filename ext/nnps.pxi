@@ -454,6 +454,121 @@ cdef void _concat(object nb_arr, int** bufs, Py_ssize_t* used, long long[::1] bo
             memcpy(&nb[offs[bounds[b]]], bufs[b], used[b] * sizeof(int))
 
 
+def displaced(double[:, ::1] x, double[:, ::1] x0, int[::1] idx, CBox box, double dmax,
+              Py_ssize_t limit):
+    """The particles of idx whose minimum-image |x_i - x0_i| exceeds dmax, in idx order
+    (int32), or None when there are more than `limit` of them."""
+    cdef Py_ssize_t q, i, n = 0
+    cdef double d[3]
+    cdef double d2max = dmax * dmax
+    out_arr = np.empty(limit + 1, dtype=np.int32)
+    cdef int[::1] out = out_arr
+    with nogil:
+        for q in range(idx.shape[0]):
+            i = idx[q]
+            d[0] = x[i, 0] - x0[i, 0]
+            d[1] = x[i, 1] - x0[i, 1]
+            d[2] = x[i, 2] - x0[i, 2]
+            min_image(&box.b, d)
+            if d[0] * d[0] + d[1] * d[1] + d[2] * d[2] > d2max:
+                if n == limit:
+                    n = limit + 1
+                    break
+                out[n] = <int> i
+                n += 1
+    if n > limit:
+        return None
+    return out_arr[:n].copy()
+
+
+def rows_hold_all_within(double[:, ::1] x, int[::1] movers, long long[::1] rows,
+                         long long[::1] offs, int[::1] nbrs, int[:, ::1] coord,
+                         long long[::1] start, int[::1] lst, int[::1] ncell, lo,
+                         double[::1] cell_size, CBox box, double h):
+    """Whether the rows of the particles `movers` (rows[k]: the row of movers[k]) still
+    hold every particle now within h of them (current positions x).
+
+    The cells (coord, start, lst) are those of the list's build.  A particle that has
+    moved at most `dmax` since the build lies within h + dmax of a mover's present
+    place, inside the stencil of the cell that place falls in as long as h + dmax is
+    at most the cutoff; the movers themselves are tested pairwise.  Used to keep a
+    list whose displacement test failed because of a few particles (a bounce-back's
+    jump, the fastest drops): the pairs between the others are safe by the usual
+    test (each moved at most skin/2)."""
+    cdef Py_ssize_t nm = movers.shape[0], k, kk, t, cid, n = x.shape[0]
+    cdef int i, j, a, b, c, ax, nxc, nyc, nzc
+    cdef int cx[STENCIL]
+    cdef int cy[STENCIL]
+    cdef int cz[STENCIL]
+    cdef int ci[3]
+    cdef int nc[3]
+    cdef double d[3]
+    cdef double h2 = h * h, u
+    cdef bint ok = True
+    mark_arr = np.zeros(n, dtype=np.int64)
+    cdef long long[::1] mark = mark_arr
+    cdef double lov[3]
+    for ax in range(3):
+        lov[ax] = lo[ax]
+        nc[ax] = ncell[ax]
+    with nogil:
+        for k in range(nm):
+            i = movers[k]
+            for kk in range(offs[rows[k]], offs[rows[k] + 1]):
+                mark[nbrs[kk]] = k + 1
+            # the cell of i's present place in the build's grid
+            for ax in range(3):
+                u = x[i, ax] - lov[ax]
+                ci[ax] = <int> floor(u / cell_size[ax])
+                if box.b.periodic[ax]:      # (wrapped positions: only round-off)
+                    ci[ax] = ((ci[ax] % nc[ax]) + nc[ax]) % nc[ax]
+                elif ci[ax] < 0:            # clamped, as bin_particles does
+                    ci[ax] = 0
+                elif ci[ax] >= nc[ax]:
+                    ci[ax] = nc[ax] - 1
+            nxc = axis_cells(ci[0], nc[0], box.b.periodic[0], cx)
+            nyc = axis_cells(ci[1], nc[1], box.b.periodic[1], cy)
+            nzc = axis_cells(ci[2], nc[2], box.b.periodic[2], cz)
+            for c in range(nzc):
+                for b in range(nyc):
+                    for a in range(nxc):
+                        cid = (<Py_ssize_t> cz[c] * nc[1] + cy[b]) * nc[0] + cx[a]
+                        for t in range(start[cid], start[cid + 1]):
+                            j = lst[t]
+                            if j == i or mark[j] == k + 1:
+                                continue
+                            d[0] = x[i, 0] - x[j, 0]
+                            d[1] = x[i, 1] - x[j, 1]
+                            d[2] = x[i, 2] - x[j, 2]
+                            min_image(&box.b, d)
+                            if d[0] * d[0] + d[1] * d[1] + d[2] * d[2] < h2:
+                                ok = False
+                                break
+                        if not ok:
+                            break
+                    if not ok:
+                        break
+                if not ok:
+                    break
+            if not ok:
+                break
+            # the other movers, wherever they are now
+            for kk in range(nm):
+                j = movers[kk]
+                if j == i or mark[j] == k + 1:
+                    continue
+                d[0] = x[i, 0] - x[j, 0]
+                d[1] = x[i, 1] - x[j, 1]
+                d[2] = x[i, 2] - x[j, 2]
+                min_image(&box.b, d)
+                if d[0] * d[0] + d[1] * d[1] + d[2] * d[2] < h2:
+                    ok = False
+                    break
+            if not ok:
+                break
+    return bool(ok)
+
+
 def two_largest_displacements(double[:, ::1] x, double[:, ::1] x0, int[::1] idx, CBox box):
     """The two largest minimum-image |x_i - x0_i| over idx, as (first, second).
 

@@ -8,6 +8,10 @@ Only the rows the scene needs are built:
   cost nothing beyond one counting-sort pass.
 The solid-solid part of a fixed solid's density never changes and is summed once.
 
+A failed displacement test does not force a build when the rows of the few
+particles that moved more than skin/2 still hold every particle within h (checked
+in the build's cells); the others' pairs are safe by the test itself.
+
 The density and momentum loops run over a *half* list derived from the fluid rows
 (`HalfList`: each fluid-fluid pair once, grouped in slabs along z so that threads
 never write the same particle); the wall loops use the full rows.
@@ -81,17 +85,26 @@ def z_slabs(cz: np.ndarray, nz: int) -> tuple[np.ndarray, int]:
 
 
 class VerletNeighbours:
-    """Rebuilds the lists when the two largest fluid displacements sum to more than skin.
+    """Rebuilds the lists when the two largest fluid displacements sum to more than skin,
+    unless only a few particles moved more than skin/2 and their rows still hold every
+    particle within h (``keep_checked``).
 
     Parameters
     ----------
     h : kernel support [m]; skin : extra search radius [m] (default 0.15 h);
     sort : keep particles in cell order for memory locality.
     half : also build the half list (`HalfList`; needs sort).
+    keep_checked : when the displacement test fails, look at the particles that moved
+        more than skin/2 (at most ``max_checked``): every pair of two others is safe
+        (each moved at most skin/2), so if each of their rows still holds every
+        particle now within h, the lists are kept (`_core.rows_hold_all_within`).  A
+        bounce-back's jump or a few fast drops then no longer force a build.
+    max_checked : the most particles checked so (more: rebuild).
     """
 
     def __init__(self, h: float, skin: float | None = None, sort: bool = True,
-                 half: bool = True) -> None:
+                 half: bool = True, keep_checked: bool = True,
+                 max_checked: int = 256) -> None:
         self.h = float(h)
         self.skin = 0.15 * self.h if skin is None else float(skin)
         if self.skin < 0:
@@ -109,6 +122,11 @@ class VerletNeighbours:
         self.solid_base: np.ndarray | None = None  # solid-solid density part per active row
         self._near_wall: NeighbourList | None = None
         self._has_solid_nbr: np.ndarray | None = None
+        self.keep_checked = bool(keep_checked)
+        self.max_checked = int(max_checked)
+        self._grid: tuple | None = None   # the last build's cells (coord, start, lst, ...)
+        #: steps whose displacement test failed and whose lists were kept, checked
+        self.n_kept = 0
 
     @property
     def valid(self) -> bool:
@@ -122,7 +140,22 @@ class VerletNeighbours:
         if len(fluid_idx) == 0:
             return False
         d1, d2 = _core.two_largest_displacements(ps.x, self.x_build, fluid_idx, domain.cbox)
-        return d1 + d2 > self.skin
+        if d1 + d2 <= self.skin:
+            return False
+        if not self.keep_checked or self._grid is None or self.fluid is None:
+            return True
+        movers = _core.displaced(ps.x, self.x_build, fluid_idx, domain.cbox,
+                                 0.5 * self.skin, self.max_checked)
+        if movers is None:
+            return True
+        coord, start, lst, ncell, size = self._grid
+        rows = np.searchsorted(self.fluid.query, movers).astype(np.int64)
+        if _core.rows_hold_all_within(ps.x, movers, rows, self.fluid.offsets,
+                                      self.fluid.nbrs, coord, start, lst, ncell,
+                                      domain.lo, size, domain.cbox, self.h):
+            self.n_kept += 1
+            return False
+        return True
 
     def build(self, ps: ParticleSet, domain: Domain, kernel: _core.CKernel, n_threads: int,
               x_build: np.ndarray | None = None) -> bool:
@@ -168,6 +201,7 @@ class VerletNeighbours:
                                        np.zeros(0, np.int32))
             self.solid_base = np.zeros(0)
         self._near_wall = None
+        self._grid = (coord, start, lst, ncell, np.ascontiguousarray(size, dtype=float))
         self.x_build = x.copy()
         self.n_builds += 1
         return reordered

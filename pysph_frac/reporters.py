@@ -220,6 +220,9 @@ def summary(sim: Any, extra: dict[str, Any] | None = None) -> dict[str, Any]:
         "threads": sim.n_threads,
         "openmp": _core.openmp_enabled(),
         "neighbour_list_builds": sim.nlist.n_builds,
+        # the failed displacement tests after which the check kept the lists (the
+        # outlet asks too, so a step may count twice)
+        "neighbour_list_checks_kept": getattr(sim.nlist, "n_kept", 0),
         "components": sim.components(),
         "effects": sim.effects(),
         "failure": getattr(sim, "failed", None),

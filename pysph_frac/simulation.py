@@ -109,6 +109,13 @@ class Simulation:
     wall : wall boundary for solid particles (default NoWall).
     integrator : default ModifiedVelocityVerlet() (adaptive dt).
     skin : Verlet-list skin [m] (default 0.15 h).
+    keep_checked_lists : when the list's displacement test fails, check the rows of
+        the few particles that moved more than skin/2 (a bounce-back's jump, the
+        fastest drops) and keep the lists if they still hold every particle within h
+        (default; :class:`~pysph_frac.neighbours.VerletNeighbours`).  False: rebuild
+        whenever the test fails.  Either way the loops see every pair within h; the
+        builds fall at other steps, so the particle order, and with it the order of
+        the sums, differs: trajectories agree to round-off, not to the bit.
     n_threads : OpenMP threads (None: OMP_NUM_THREADS or all cores).
     dx : initial particle spacing [m] (used by walls and reports).
     health : the run-health monitor, asked after every step (default HealthMonitor():
@@ -193,6 +200,7 @@ class Simulation:
         density_diffusion_form: str = "balanced",
         density_diffusion_near_surface: str = "diffuse",
         density_integration: str = "midpoint",
+        keep_checked_lists: bool = True,
     ) -> None:
         if mu < 0 or not math.isfinite(mu):
             raise ParameterError(f"mu: must be >= 0 Pa s, got {mu!r}")
@@ -244,6 +252,7 @@ class Simulation:
         self.n_table = n_table
         self.skin = skin
         self.half_list = bool(half_list)
+        self.keep_checked_lists = bool(keep_checked_lists)
         #: per particle (n_f, n_s, solid colour gradient) from this step's density pass
         #: when the wall asks for them (WallBoundary.wants_phase_densities), else None
         self.phase_densities: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
@@ -305,7 +314,8 @@ class Simulation:
             if comp is not None:
                 object.__setattr__(comp, "_owner", self)
         self.cforce = self.force.compiled(self.h, self.n_table) if self.force else None
-        self.nlist = VerletNeighbours(self.h, self.skin, half=self.half_list)
+        self.nlist = VerletNeighbours(self.h, self.skin, half=self.half_list,
+                                      keep_checked=self.keep_checked_lists)
         self.domain.check_cutoff(self.nlist.cutoff)
         self._index()
         self.wall.setup(self)

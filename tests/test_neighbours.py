@@ -231,11 +231,12 @@ def test_rebuild_from_same_positions_keeps_order():
 
 
 def test_verlet_rebuild_criterion():
-    """Rebuild exactly when the two largest fluid displacements sum to more than the skin."""
+    """Rebuild exactly when the two largest fluid displacements sum to more than the skin
+    (the plain test, without the check of the rows that moved most)."""
     lo, hi, per, x = _case("periodic_random")
     ps = _particles(x, np.zeros(len(x)))
     dom = pf.Domain(lo, hi, per)
-    nl = VerletNeighbours(H, SKIN)
+    nl = VerletNeighbours(H, SKIN, keep_checked=False)
     nl.build(ps, dom, pf.WendlandC2(h=H).compiled(), 1)
     fluid = ps.indices(pf.FLUID)
     assert not nl.needs_rebuild(ps, fluid, dom)
@@ -292,3 +293,70 @@ def test_verlet_list_complete_while_no_rebuild_is_due(seed):
     for a in np.flatnonzero(ps.phase == pf.SOLID):
         need = {int(b) for b in ref_lists[a] if ps.phase[b] == pf.FLUID}
         assert need <= srows.get(int(a), set()), f"solid row {a} misses a fluid pair"
+
+
+@pytest.mark.parametrize("case", ["mixed_lattice", "periodic_random", "mixed_outside",
+                                  "periodic_2cells"])
+def test_a_list_kept_after_the_check_holds_every_pair(case):
+    """When the displacement test fails, the lists are kept only if the rows of the
+    particles that moved more than skin/2 hold every particle now within h: brute
+    force over many random moves (a few particles up to 1.5 skins, one straight at a
+    neighbour, the rest up to skin/2), with solids; both outcomes occur, and a kept
+    list never misses a pair within h (fluid-fluid or fluid-solid, rows of both)."""
+    lo, hi, per, x0 = _case(case)
+    rng = np.random.default_rng(7)
+    ph = np.where(rng.random(len(x0)) < 0.3, pf.SOLID, pf.FLUID).astype(np.int8)
+    dom = pf.Domain(lo, hi, per)
+    kept = rebuilt = 0
+    for trial in range(40):
+        ps = _particles(x0, np.zeros(len(x0)))
+        ps.phase[:] = ph
+        nl = VerletNeighbours(H, SKIN)
+        nl.build(ps, dom, pf.WendlandC2(h=H).compiled(), 1)
+        fluid = ps.indices(pf.FLUID)
+        xb = nl.x_build
+        d = rng.normal(size=(len(fluid), 3))
+        d /= np.linalg.norm(d, axis=1)[:, None]
+        mag = rng.random(len(fluid)) * 0.5 * SKIN
+        fast = rng.choice(len(fluid), int(rng.integers(1, 6)), replace=False)
+        mag[fast] = rng.uniform(0.5, 1.5, len(fast)) * SKIN
+        if trial % 2:     # one fast particle heads straight at a particle beyond the cutoff
+            a = fast[0]
+            dist = np.linalg.norm(dom.minimum_image(xb - xb[fluid[a]]), axis=1)
+            far = np.flatnonzero((dist > CUT) & (dist < CUT + 0.5 * SKIN))
+            if len(far):
+                u = dom.minimum_image(xb[far[0]] - xb[fluid[a]])
+                d[a] = u / np.linalg.norm(u)
+                mag[a] = dist[far[0]] - 0.9 * H
+        ps.x[fluid] = xb[fluid] + d * mag[:, None]
+        ps.x[:] = ref.wrap_positions(ps.x, lo, hi, per)
+        if nl.needs_rebuild(ps, fluid, dom):
+            rebuilt += 1
+            continue
+        kept += 1
+        ref_lists = ref.neighbour_lists(ps.x, H, lo, hi, per)
+        rows = {int(q): set(r.tolist()) for q, r in
+                zip(nl.fluid.query, _rows(nl.fluid.offsets, nl.fluid.nbrs), strict=True)}
+        srows = {int(q): set(r.tolist()) for q, r in
+                 zip(nl.solid.query, _rows(nl.solid.offsets, nl.solid.nbrs), strict=True)}
+        for a in fluid:
+            assert set(ref_lists[a].tolist()) <= rows[int(a)], f"fluid row {a} misses a pair"
+        for a in np.flatnonzero(ps.phase == pf.SOLID):
+            need = {int(b) for b in ref_lists[a] if ps.phase[b] == pf.FLUID}
+            assert need <= srows.get(int(a), set()), f"solid row {a} misses a fluid pair"
+    assert kept >= 5 and rebuilt >= 5, (kept, rebuilt)
+
+
+def test_the_check_gives_up_beyond_max_checked():
+    """More particles beyond skin/2 than max_checked: rebuild without looking."""
+    lo, hi, per, x = _case("periodic_random")
+    ps = _particles(x, np.zeros(len(x)))
+    dom = pf.Domain(lo, hi, per)
+    nl = VerletNeighbours(H, SKIN, max_checked=3)
+    nl.build(ps, dom, pf.WendlandC2(h=H).compiled(), 1)
+    fluid = ps.indices(pf.FLUID)
+    ps.x[:] = nl.x_build
+    ps.x[[3, 5], 0] += 0.6 * SKIN          # two movers: checked, nothing came within h
+    assert not nl.needs_rebuild(ps, fluid, dom) and nl.n_kept == 1
+    ps.x[[3, 5, 8, 13], 0] = nl.x_build[[3, 5, 8, 13], 0] + 0.6 * SKIN   # four: give up
+    assert nl.needs_rebuild(ps, fluid, dom) and nl.n_kept == 1
