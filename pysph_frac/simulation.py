@@ -512,28 +512,43 @@ class Simulation:
         w[self.nlist.fluid.query] = self._bulk_weight()
         return w
 
+    def _moved_pairs(self, moved_mask: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+        """(i, j) of every full-row entry of the fluid particles the wall moved
+        (``moved_mask``, per particle), or None when it moved none."""
+        fl = self.nlist.fluid
+        moved = np.flatnonzero(moved_mask[fl.query])
+        if len(moved) == 0:
+            return None
+        k0, k1 = fl.offsets[moved], fl.offsets[moved + 1]
+        counts = k1 - k0
+        i = np.repeat(fl.query[moved], counts)
+        ks = np.repeat(k0 - (counts.cumsum() - counts), counts) + np.arange(counts.sum())
+        return i, fl.nbrs[ks]
+
+    def _add_pair_changes(self, out: np.ndarray, i: np.ndarray, j: np.ndarray,
+                          change: np.ndarray, moved_mask: np.ndarray) -> None:
+        """out_i += m_j change and, for a fluid j the wall did not move (a moved j sums
+        its own row), out_j += m_i change: each pair once."""
+        m = self.particles.m
+        np.add.at(out, i, m[j] * change)
+        other = (self.particles.phase[j] == FLUID) & ~moved_mask[j]
+        np.add.at(out, j[other], m[i[other]] * change[other])
+
     def _continuity_jumps(self, x_old: np.ndarray, moved_mask: np.ndarray) -> None:
         """A wall that moves fluid particles without a velocity (a bounce-back) changes
         the continuity density as it changes the summation density: the moved particle
         (``moved_mask``, per particle) and each fluid neighbour take the change of W
         between the old positions ``x_old`` and the new ones (each pair once).  The
         next pressure sees it, as with Eq 6."""
-        ps, fl = self.particles, self.nlist.fluid
-        moved = np.flatnonzero(moved_mask[fl.query])
-        if len(moved) == 0:
+        pairs = self._moved_pairs(moved_mask)
+        if pairs is None:
             return
-        k0, k1 = fl.offsets[moved], fl.offsets[moved + 1]
-        counts = k1 - k0
-        i = np.repeat(fl.query[moved], counts)
-        ks = np.repeat(k0 - (counts.cumsum() - counts), counts) + np.arange(counts.sum())
-        j = fl.nbrs[ks]
-        box = self.domain
+        i, j = pairs
+        ps, box = self.particles, self.domain
         r_new = np.linalg.norm(box.minimum_image(ps.x[i] - ps.x[j]), axis=1)
         r_old = np.linalg.norm(box.minimum_image(x_old[i] - x_old[j]), axis=1)
         dw = self.ckernel.w(r_new) - self.ckernel.w(r_old)
-        np.add.at(ps.rho, i, ps.m[j] * dw)
-        other = (ps.phase[j] == FLUID) & ~moved_mask[j]     # a moved j sums its own row
-        np.add.at(ps.rho, j[other], ps.m[i[other]] * dw[other])
+        self._add_pair_changes(ps.rho, i, j, dw, moved_mask)
 
     def _continuity_rate_jumps(self, x_old: np.ndarray, vest_old: np.ndarray,
                                moved_mask: np.ndarray) -> None:
@@ -545,17 +560,12 @@ class Simulation:
         is kept in ``_rate_jump`` and taken off the new rate in the corrector (else
         every bounce costs an O(1) error in dt/2 R, a first-order error over a run).
         The diffusion's part is left at the new positions."""
-        ps, fl = self.particles, self.nlist.fluid
-        moved = np.flatnonzero(moved_mask[fl.query])
-        if len(moved) == 0:
+        pairs = self._moved_pairs(moved_mask)
+        if pairs is None:
             return
-        k0, k1 = fl.offsets[moved], fl.offsets[moved + 1]
-        counts = k1 - k0
-        i = np.repeat(fl.query[moved], counts)
-        ks = np.repeat(k0 - (counts.cumsum() - counts), counts) + np.arange(counts.sum())
-        j = fl.nbrs[ks]
+        i, j = pairs
+        ps, box = self.particles, self.domain
         solid_j = (ps.phase[j] != FLUID)[:, None]
-        box = self.domain
 
         def conv(x: np.ndarray, vest: np.ndarray) -> np.ndarray:
             d = box.minimum_image(x[i] - x[j])
@@ -563,11 +573,9 @@ class Simulation:
             fr = self.ckernel.fr(np.linalg.norm(d, axis=1))
             return fr * np.einsum("ij,ij->i", vest[i] - uj, d)
 
-        dc = conv(ps.x, ps.vest) - conv(x_old, vest_old)
         jump = np.zeros(len(ps))
-        np.add.at(jump, i, ps.m[j] * dc)
-        other = (ps.phase[j] == FLUID) & ~moved_mask[j]     # a moved j sums its own row
-        np.add.at(jump, j[other], ps.m[i[other]] * dc[other])
+        self._add_pair_changes(jump, i, j, conv(ps.x, ps.vest) - conv(x_old, vest_old),
+                               moved_mask)
         self._rate_jump = jump
 
     def _bulk_tension_pressure(self) -> None:

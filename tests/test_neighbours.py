@@ -257,6 +257,21 @@ def test_verlet_rebuild_criterion():
     assert not nl.needs_rebuild(ps, fluid, dom)
 
 
+def _assert_rows_hold_every_pair_within_h(nl, ps, fluid, lo, hi, per):
+    """Brute force: every pair now within h is in the fluid rows, and every fluid
+    particle within h of a solid is in that solid's row."""
+    ref_lists = ref.neighbour_lists(ps.x, H, lo, hi, per)
+    rows = {int(q): set(r.tolist()) for q, r in
+            zip(nl.fluid.query, _rows(nl.fluid.offsets, nl.fluid.nbrs), strict=True)}
+    srows = {int(q): set(r.tolist()) for q, r in
+             zip(nl.solid.query, _rows(nl.solid.offsets, nl.solid.nbrs), strict=True)}
+    for a in fluid:
+        assert set(ref_lists[a].tolist()) <= rows[int(a)], f"fluid row {a} misses a pair"
+    for a in np.flatnonzero(ps.phase == pf.SOLID):
+        need = {int(b) for b in ref_lists[a] if ps.phase[b] == pf.FLUID}
+        assert need <= srows.get(int(a), set()), f"solid row {a} misses a fluid pair"
+
+
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_verlet_list_complete_while_no_rebuild_is_due(seed):
     """Moves that the criterion accepts never bring a pair within h that the list lacks
@@ -283,16 +298,7 @@ def test_verlet_list_complete_while_no_rebuild_is_due(seed):
     d[i], d[j] = u / np.linalg.norm(u), -u / np.linalg.norm(u)
     ps.x[fluid] = xb[fluid] + d * mag[:, None]
     assert not nl.needs_rebuild(ps, fluid, dom)
-    ref_lists = ref.neighbour_lists(ps.x, H, lo, hi, per)
-    rows = {int(q): set(r.tolist()) for q, r in
-            zip(nl.fluid.query, _rows(nl.fluid.offsets, nl.fluid.nbrs), strict=True)}
-    srows = {int(q): set(r.tolist()) for q, r in
-             zip(nl.solid.query, _rows(nl.solid.offsets, nl.solid.nbrs), strict=True)}
-    for a in fluid:
-        assert set(ref_lists[a].tolist()) <= rows[int(a)], f"fluid row {a} misses a pair"
-    for a in np.flatnonzero(ps.phase == pf.SOLID):
-        need = {int(b) for b in ref_lists[a] if ps.phase[b] == pf.FLUID}
-        assert need <= srows.get(int(a), set()), f"solid row {a} misses a fluid pair"
+    _assert_rows_hold_every_pair_within_h(nl, ps, fluid, lo, hi, per)
 
 
 @pytest.mark.parametrize("case", ["mixed_lattice", "periodic_random", "mixed_outside",
@@ -334,16 +340,7 @@ def test_a_list_kept_after_the_check_holds_every_pair(case):
             rebuilt += 1
             continue
         kept += 1
-        ref_lists = ref.neighbour_lists(ps.x, H, lo, hi, per)
-        rows = {int(q): set(r.tolist()) for q, r in
-                zip(nl.fluid.query, _rows(nl.fluid.offsets, nl.fluid.nbrs), strict=True)}
-        srows = {int(q): set(r.tolist()) for q, r in
-                 zip(nl.solid.query, _rows(nl.solid.offsets, nl.solid.nbrs), strict=True)}
-        for a in fluid:
-            assert set(ref_lists[a].tolist()) <= rows[int(a)], f"fluid row {a} misses a pair"
-        for a in np.flatnonzero(ps.phase == pf.SOLID):
-            need = {int(b) for b in ref_lists[a] if ps.phase[b] == pf.FLUID}
-            assert need <= srows.get(int(a), set()), f"solid row {a} misses a fluid pair"
+        _assert_rows_hold_every_pair_within_h(nl, ps, fluid, lo, hi, per)
     assert kept >= 5 and rebuilt >= 5, (kept, rebuilt)
 
 
