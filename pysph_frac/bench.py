@@ -153,6 +153,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="with --density continuity: 'midpoint' (default; the rate in a "
                     "pass of its own) or 'verlet' (the rate in the momentum pass: one "
                     "pair pass per step, as LAMMPS's deck)")
+    ap.add_argument("--repeat", type=int, default=1, metavar="R",
+                    help="run every case R times in alternating rounds and report the "
+                    "best round of each, with the spread (on a shared machine; default 1)")
     ap.add_argument("--json", help="write results to this file")
     ap.add_argument("--effects", action="store_true",
                     help="the cost per step of each effect of a scene instead "
@@ -170,21 +173,40 @@ def main(argv: list[str] | None = None) -> int:
     if a.density == "continuity":
         print(f"density: continuity ({a.integration}), diffusion delta = {a.diffusion:g} "
               f"({a.diffusion_form})")
+    if a.repeat < 1:
+        ap.error(f"--repeat: must be >= 1, got {a.repeat}")
     results = []
     flows = [("still", 0.0)] + ([("flow", a.shear)] if a.shear > 0 else [])
+    halves = (True,) if a.no_full else (True, False)
     for t in a.threads:
-        for flow, u in flows:
+        # every round runs each case once, one after the other, so a slow spell of a
+        # shared machine slows one round of each; the best round of each is reported
+        rounds: dict[tuple[str, bool], list[dict]] = {}
+        for _ in range(a.repeat):
+            for flow, u in flows:
+                for half in halves:
+                    r = run_case(a.n, t, a.steps, pf=not a.no_pf, half_list=half, shear=u,
+                                 density=a.density, diffusion=a.diffusion,
+                                 diffusion_form=a.diffusion_form,
+                                 integration=a.integration)
+                    r["flow"] = flow
+                    rounds.setdefault((flow, half), []).append(r)
+        for flow, _ in flows:
             runs = {}
-            for half in (True,) if a.no_full else (True, False):
-                r = run_case(a.n, t, a.steps, pf=not a.no_pf, half_list=half, shear=u,
-                             density=a.density, diffusion=a.diffusion,
-                             diffusion_form=a.diffusion_form, integration=a.integration)
-                r["flow"] = flow
+            for half in halves:
+                rs = rounds[(flow, half)]
+                r = max(rs, key=lambda x: x["particle_steps_per_s"])
+                r["rounds_particle_steps_per_s"] = [x["particle_steps_per_s"] for x in rs]
                 runs[half] = r
                 results.append(r)
+                spread = ("" if len(rs) == 1 else
+                          f" (best of {len(rs)} rounds: "
+                          f"{min(r['rounds_particle_steps_per_s']):.3e}-"
+                          f"{max(r['rounds_particle_steps_per_s']):.3e})")
                 print(f"threads={t} {flow:5s} {'half list' if half else 'full rows'}: "
                       f"{r['particles']} particles, {r['neighbours_per_particle']:.1f} "
-                      f"neighbours, {r['particle_steps_per_s']:.3e} particle-steps/s "
+                      f"neighbours, {r['particle_steps_per_s']:.3e} particle-steps/s"
+                      f"{spread} "
                       f"({r['particle_steps_per_s_per_thread']:.3e} per thread), "
                       f"{r['pairs_per_s']:.3e} pairs/s, {r['list_rebuilds']} list builds "
                       f"({100 * r['list_build_s'] / r['wall_s']:.0f} % of the time)")

@@ -314,3 +314,21 @@ def test_bench_effects_times_the_continuity_pass() -> None:
     assert cont["steps"] > 0 and cont["parts"][label] > 0.0
     summ = window_costs(scene_from_dict(d), threads=1, start=5e-5, window=1e-4)
     assert summ["parts"].get(label, 0.0) == 0.0
+
+
+def test_bench_repeat_reports_the_best_round(tmp_path: Path,
+                                             capsys: pytest.CaptureFixture[str]) -> None:
+    """`bench --repeat R` runs every case R times and reports the best round of each,
+    with every round in the JSON."""
+    from pysph_frac import bench
+
+    out = tmp_path / "b.json"
+    assert bench.main(["--n", "8", "--steps", "2", "--threads", "1", "--shear", "0",
+                       "--no-full", "--repeat", "3", "--json", str(out)]) == 0
+    rows = json.loads(out.read_text())
+    assert len(rows) == 1
+    rounds = rows[0]["rounds_particle_steps_per_s"]
+    assert len(rounds) == 3 and rows[0]["particle_steps_per_s"] == max(rounds)
+    assert "best of 3 rounds" in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        bench.main(["--repeat", "0"])
