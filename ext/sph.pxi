@@ -200,6 +200,7 @@ cdef struct AccelArgs:
     const double* bf     # the balanced form's body acceleration b; NULL: uniform
     double half_ic2      # 1 / (2 c^2), with bf
     const double* wd     # per-particle diffusion weight; NULL: 1
+    double* bout         # out: the pairwise-force acceleration (+ g later); NULL: none
 
 
 cdef long long accel_row(int i, Py_ssize_t q, const AccelArgs* A) noexcept nogil:
@@ -609,19 +610,24 @@ ctypedef fused Force_t:
 ctypedef fused Rate_t:
     FlagOn
     FlagOff
+cdef struct FlagBody:      # the diffusion, and the body acceleration written out
+    char _unused
 ctypedef fused Diff_t:
     FlagOn
     FlagOff
+    FlagBody
 
 
 cdef inline double pair_term(int i, int j, const AccelArgs* A, double r2, const double* d,
-                             double* G, Visc_t visc, Force_t force) noexcept nogil:
+                             double* G, Visc_t visc, Force_t force,
+                             double* gpf) noexcept nogil:
     """G_ij: a_i gets m_j G_ij and a_j gets -m_i G_ij (the terms of `accel_row`).
 
     G_ij = -(P_i/rho_i^2 + P_j/rho_j^2) F r_ij + 2 mu/(rho_i rho_j) F v_ij
            + s_ij shape(r) r_ij / (r m_i m_j),   F = (1/r) dW/dr.
     P/rho^2, 1/rho and 1/m come from per-particle arrays: no division per pair but
-    the 1/r of the pairwise force.  Returns F (the continuity rate's factor).
+    the 1/r of the pairwise force.  Returns F (the continuity rate's factor); with the
+    pairwise force, gpf = its part of the coefficient of r_ij.
     """
     cdef const KernelC* kp = A.kp
     cdef double r = sqrt(r2), fr = kernel_fr(kp, r)
@@ -631,7 +637,8 @@ cdef inline double pair_term(int i, int j, const AccelArgs* A, double r2, const 
     if Force_t is FlagOn:
         pi = A.phase[i]
         pj = A.phase[j]
-        gp = gp + pair_force_over_r(A.fp, pi, pj, r, rmin) * (A.im[i] * A.im[j])
+        gpf[0] = pair_force_over_r(A.fp, pi, pj, r, rmin) * (A.im[i] * A.im[j])
+        gp = gp + gpf[0]
     G[0] = gp * d[0]
     G[1] = gp * d[1]
     G[2] = gp * d[2]
@@ -678,9 +685,11 @@ cdef long long accel_slab_t(int s, const HalfArgs* H, const AccelArgs* A, Visc_t
                             Force_t force, Rate_t rate, Diff_t diffusion) noexcept nogil:
     """One slab's rows: one compiled loop per effect set (the flags' types), without
     the terms a scene leaves out: viscosity, the pairwise force, and the continuity
-    density's rate with or without its diffusion."""
+    density's rate with or without its diffusion (FlagBody: with it, and the pairwise
+    force's acceleration written to A.bout, the balanced form's next body)."""
     cdef double h2 = A.kp.h * A.kp.h, r2, mi, mj, ax, ay, az, fr
     cdef double ri = 0.0, conv = 0.0, diff = 0.0, voli = 0.0
+    cdef double gpf = 0.0, bx = 0.0, by = 0.0, bz = 0.0
     cdef double d[3]
     cdef double G[3]
     cdef double* acc = A.acc
@@ -694,14 +703,18 @@ cdef long long accel_slab_t(int s, const HalfArgs* H, const AccelArgs* A, Visc_t
         az = 0.0
         if Rate_t is FlagOn:
             ri = 0.0
-            if Diff_t is FlagOn:
+            if Diff_t is not FlagOff:
                 voli = mi * A.irho[i]
+        if Diff_t is FlagBody:
+            bx = 0.0
+            by = 0.0
+            bz = 0.0
         for k in range(H.hoffs[q], H.hoffs[q + 1]):
             j = H.nb[k]
             r2 = pair_r2(A.x, i, j, A.box, d)
             if r2 >= h2:
                 continue
-            fr = pair_term(i, j, A, r2, d, G, visc, force)
+            fr = pair_term(i, j, A, r2, d, G, visc, force, &gpf)
             mj = A.m[j]
             ax += mj * G[0]
             ay += mj * G[1]
@@ -709,8 +722,13 @@ cdef long long accel_slab_t(int s, const HalfArgs* H, const AccelArgs* A, Visc_t
             if Rate_t is FlagOn:
                 rate_term(i, j, A, fr, d, diffusion, &conv, &diff)
                 ri += mj * conv
-                if Diff_t is FlagOn:
+                if Diff_t is not FlagOff:
                     ri += A.dhc2 * (mj * A.irho[j]) * diff
+            if Diff_t is FlagBody:
+                if Force_t is FlagOn:
+                    bx += mj * (gpf * d[0])
+                    by += mj * (gpf * d[1])
+                    bz += mj * (gpf * d[2])
             if A.phase[j] == 0:
                 npairs += 2
                 if H.slab[j] <= s + 1:
@@ -719,8 +737,13 @@ cdef long long accel_slab_t(int s, const HalfArgs* H, const AccelArgs* A, Visc_t
                     acc[3 * j + 2] -= mi * G[2]
                     if Rate_t is FlagOn:
                         A.drho[j] += mi * conv
-                        if Diff_t is FlagOn:
+                        if Diff_t is not FlagOff:
                             A.drho[j] -= A.dhc2 * voli * diff
+                    if Diff_t is FlagBody:
+                        if Force_t is FlagOn:
+                            A.bout[3 * j] -= mi * (gpf * d[0])
+                            A.bout[3 * j + 1] -= mi * (gpf * d[1])
+                            A.bout[3 * j + 2] -= mi * (gpf * d[2])
             else:
                 npairs += 1
         acc[3 * i] += ax
@@ -728,13 +751,17 @@ cdef long long accel_slab_t(int s, const HalfArgs* H, const AccelArgs* A, Visc_t
         acc[3 * i + 2] += az
         if Rate_t is FlagOn:
             A.drho[i] += ri
+        if Diff_t is FlagBody:
+            A.bout[3 * i] += bx
+            A.bout[3 * i + 1] += by
+            A.bout[3 * i + 2] += bz
     if s == H.nslab - 1:
         for q in range(H.nwrap):
             i = H.query[H.wrap_q[q]]
             j = H.nb[H.wrap_k[q]]
             r2 = pair_r2(A.x, i, j, A.box, d)
             if r2 < h2:
-                fr = pair_term(i, j, A, r2, d, G, visc, force)
+                fr = pair_term(i, j, A, r2, d, G, visc, force, &gpf)
                 mi = A.m[i]
                 acc[3 * j] -= mi * G[0]
                 acc[3 * j + 1] -= mi * G[1]
@@ -742,40 +769,56 @@ cdef long long accel_slab_t(int s, const HalfArgs* H, const AccelArgs* A, Visc_t
                 if Rate_t is FlagOn:
                     rate_term(i, j, A, fr, d, diffusion, &conv, &diff)
                     A.drho[j] += mi * conv
-                    if Diff_t is FlagOn:
+                    if Diff_t is not FlagOff:
                         A.drho[j] -= A.dhc2 * (mi * A.irho[i]) * diff
+                if Diff_t is FlagBody:
+                    if Force_t is FlagOn:
+                        A.bout[3 * j] -= mi * (gpf * d[0])
+                        A.bout[3 * j + 1] -= mi * (gpf * d[1])
+                        A.bout[3 * j + 2] -= mi * (gpf * d[2])
     return npairs
 
 
 cdef long long accel_slab(int s, const HalfArgs* H, const AccelArgs* A) noexcept nogil:
     """Dispatch to the loop of the scene's effect set (pressure always; viscosity, the
-    pairwise force and the continuity rate with or without diffusion when declared)."""
+    pairwise force and the continuity rate with or without diffusion, and the body
+    acceleration written out, when declared)."""
     cdef FlagOn on
     cdef FlagOff off
-    cdef int rate = 0 if A.drho == NULL else (2 if A.dhc2 != 0.0 else 1)
+    cdef FlagBody body
+    cdef int rate = 0 if A.drho == NULL else (1 if A.dhc2 == 0.0 else
+                                              (3 if A.bout != NULL else 2))
     if A.do_visc:
         if A.do_pf:
             if rate == 0:
                 return accel_slab_t(s, H, A, on, on, off, off)
             if rate == 1:
                 return accel_slab_t(s, H, A, on, on, on, off)
-            return accel_slab_t(s, H, A, on, on, on, on)
+            if rate == 2:
+                return accel_slab_t(s, H, A, on, on, on, on)
+            return accel_slab_t(s, H, A, on, on, on, body)
         if rate == 0:
             return accel_slab_t(s, H, A, on, off, off, off)
         if rate == 1:
             return accel_slab_t(s, H, A, on, off, on, off)
-        return accel_slab_t(s, H, A, on, off, on, on)
+        if rate == 2:
+            return accel_slab_t(s, H, A, on, off, on, on)
+        return accel_slab_t(s, H, A, on, off, on, body)
     if A.do_pf:
         if rate == 0:
             return accel_slab_t(s, H, A, off, on, off, off)
         if rate == 1:
             return accel_slab_t(s, H, A, off, on, on, off)
-        return accel_slab_t(s, H, A, off, on, on, on)
+        if rate == 2:
+            return accel_slab_t(s, H, A, off, on, on, on)
+        return accel_slab_t(s, H, A, off, on, on, body)
     if rate == 0:
         return accel_slab_t(s, H, A, off, off, off, off)
     if rate == 1:
         return accel_slab_t(s, H, A, off, off, on, off)
-    return accel_slab_t(s, H, A, off, off, on, on)
+    if rate == 2:
+        return accel_slab_t(s, H, A, off, off, on, on)
+    return accel_slab_t(s, H, A, off, off, on, body)
 
 
 def accelerations_half(double[:, ::1] x, double[:, ::1] vest, double[::1] rho,
@@ -786,7 +829,7 @@ def accelerations_half(double[:, ::1] x, double[:, ::1] vest, double[::1] rho,
                        CForce force, g, double[:, ::1] acc, int n_threads=1,
                        double[::1] drho=None, double[:, ::1] vwall=None,
                        double delta_hc=0.0, double[:, ::1] body=None, double c2=0.0,
-                       double[::1] weight=None):
+                       double[::1] weight=None, double[:, ::1] body_out=None):
     """Eq 5 for the fluid rows over a half list (the terms of `accelerations`).
 
     Each fluid pair is evaluated once.  Returns the number of pairs within h,
@@ -797,6 +840,9 @@ def accelerations_half(double[:, ::1] x, double[:, ::1] vest, double[::1] rho,
     offset, back = 0) with the velocities vest (a solid: its wall velocity ``vwall``),
     ``delta_hc`` [m^2/s], ``body``, ``c2`` and ``weight`` as there.  The pair terms
     share the separation vector and the kernel derivative of the momentum's pair.
+    Given ``body_out`` too (with the diffusion), the pass writes to it what
+    `body_acceleration_half` gives at these positions (g + the pairwise force's
+    acceleration of the fluid rows): the balanced form's body for the next step.
     """
     cdef Py_ssize_t nq = query.shape[0], q
     if nq == 0:
@@ -842,6 +888,7 @@ def accelerations_half(double[:, ::1] x, double[:, ::1] vest, double[::1] rho,
     A.bf = NULL
     A.half_ic2 = 0.0
     A.wd = NULL
+    A.bout = NULL
     if drho is not None:
         if drho.shape[0] < n or vwall is None or vwall.shape[0] < n:
             raise ValueError("accelerations_half: drho and vwall need one entry per "
@@ -862,7 +909,13 @@ def accelerations_half(double[:, ::1] x, double[:, ::1] vest, double[::1] rho,
                 raise ValueError("accelerations_half: weight needs one entry per "
                                  "particle")
             A.wd = sca_ptr(weight)
+        if body_out is not None and delta_hc > 0.0:
+            if body_out.shape[0] < n:
+                raise ValueError("accelerations_half: body_out needs one row per "
+                                 "particle")
+            A.bout = &body_out[0, 0]
     cdef double* dp = A.drho
+    cdef double* bop = A.bout
     with nogil:
         for jj in prange(n, num_threads=n_threads, schedule="static"):
             irho[jj] = 1.0 / rho[jj]
@@ -875,6 +928,10 @@ def accelerations_half(double[:, ::1] x, double[:, ::1] vest, double[::1] rho,
             ap[3 * i + 2] = 0.0
             if dp != NULL:
                 dp[i] = 0.0
+            if bop != NULL:
+                bop[3 * i] = 0.0
+                bop[3 * i + 1] = 0.0
+                bop[3 * i + 2] = 0.0
         for colour in range(2):
             ncol = (H.nslab - colour + 1) // 2
             for t in prange(ncol, num_threads=n_threads, schedule="dynamic", chunksize=1):
@@ -884,6 +941,10 @@ def accelerations_half(double[:, ::1] x, double[:, ::1] vest, double[::1] rho,
             ap[3 * i] = ap[3 * i] + A.g[0]
             ap[3 * i + 1] = ap[3 * i + 1] + A.g[1]
             ap[3 * i + 2] = ap[3 * i + 2] + A.g[2]
+            if bop != NULL:
+                bop[3 * i] = bop[3 * i] + A.g[0]
+                bop[3 * i + 1] = bop[3 * i + 1] + A.g[1]
+                bop[3 * i + 2] = bop[3 * i + 2] + A.g[2]
     return npairs
 
 

@@ -24,9 +24,10 @@ FIELDS: dict[str, tuple[tuple[int, ...], type]] = {
     "id": ((), np.int64),         # persistent particle id
     "rho_ss": ((), np.float64),   # solid-solid density part of a fixed solid (NaN: unknown)
     "drho": ((), np.float64),     # continuity density's rate D rho/Dt [kg/m^3/s]
+    "body": ((3,), np.float64),   # g + pairwise-force acceleration of the last pass [m/s^2]
 }
 #: fields an older checkpoint may lack, and the value they start from
-OPTIONAL_FIELDS: dict[str, float] = {"drho": 0.0}
+OPTIONAL_FIELDS: dict[str, float] = {"drho": 0.0, "body": 0.0}
 
 
 class ParticleSet:
@@ -68,6 +69,7 @@ class ParticleSet:
             "id": np.arange(self.next_id, self.next_id + n, dtype=np.int64),
             "rho_ss": np.full(n, np.nan),
             "drho": np.zeros(n),
+            "body": np.zeros((n, 3)),
         }
         start = len(self)
         for name, (_, dtype) in FIELDS.items():

@@ -144,10 +144,11 @@ class Simulation:
         the velocity: predicted rho~ = rho^n + dt R^n before the pass (its pressure is
         the pass's), corrected to rho^{n+1} = rho^n + dt (R^n + R^{n+1})/2 after it
         (LAMMPS's ``fix sph`` does the same with a half-step prediction).  One pair
-        pass per step instead of two (the balanced form's body pass still runs); the
-        pressure lags the move by the predictor's error, O(dt^2) per step.  The rate
-        R is a particle array (``particles.drho``) carried through reorderings,
-        insertions and checkpoints.
+        pass per step instead of two (three with the balanced form: its body
+        acceleration is the one the last momentum pass wrote, ``particles.body``, one
+        step old); the pressure lags the move by the predictor's error, O(dt^2) per
+        step.  The rate R and the body are particle arrays, carried through
+        reorderings, insertions (a new particle starts with 0) and checkpoints.
     density_diffusion : delta of the density diffusion term of Molteni & Colagrossi
         (2009), delta h_s c sum_j 2 (rho_j - rho_i) (x_ji . grad_i W_ij)/r^2 m_j/rho_j
         over the fluid neighbours, with h_s = h/2 the smoothing length of a support h
@@ -231,6 +232,10 @@ class Simulation:
         self._rate_in_force_pass = density == "continuity" and density_integration == "verlet"
         self._drho_new: np.ndarray | None = None  # this pass's rate, "verlet" [kg/m^3/s]
         self._rate_jump: np.ndarray | None = None  # its change by the wall's jumps
+        # "verlet" with the balanced form: particles.body holds the body acceleration
+        # of the last momentum pass (False: not yet, it is found by its own pass)
+        self._body_valid = False
+        self._body_new: np.ndarray | None = None
         self._diff_weight: np.ndarray | None = None   # per particle, near_surface "bulk"
         self._bulk_w_rows: np.ndarray | None = None   # this density update's bulk weights
         self._body: np.ndarray | None = None     # g + pairwise acceleration [m/s^2]
@@ -467,6 +472,10 @@ class Simulation:
         n = len(ps)
         dhc = self.density_diffusion * 0.5 * self.h * self.eos.c
         body = None
+        if (dhc > 0 and self.density_diffusion_form != "uniform" and self._rate_in_force_pass
+                and self._body_valid):
+            # the Verlet scheme: the body of the last momentum pass (one step old)
+            return dhc, self.particles.body, self._diffusion_weight_or_none(dhc)
         if dhc > 0 and self.density_diffusion_form != "uniform":
             if self._body is None or len(self._body) != n:
                 self._body = np.zeros((n, 3))
@@ -480,10 +489,17 @@ class Simulation:
                 _core.body_acceleration(ps.x, ps.m, ps.phase, fl.query, fl.offsets,
                                         fl.nbrs, self.ckernel, self.domain.cbox,
                                         self.cforce, self.gravity, body, self.n_threads)
-        weight = None
+        if body is not None and self._rate_in_force_pass:
+            # the first pass of the Verlet scheme: the body at the start, exact
+            self.particles.body[:] = body
+            self._body_valid = True
+            body = self.particles.body
+        return dhc, body, self._diffusion_weight_or_none(dhc)
+
+    def _diffusion_weight_or_none(self, dhc: float) -> np.ndarray | None:
         if dhc > 0 and self.density_diffusion_near_surface == "bulk":
-            weight = self._diffusion_weight()
-        return dhc, body, weight
+            return self._diffusion_weight()
+        return None
 
     def _bulk_weight(self, rows: np.ndarray | None = None) -> np.ndarray:
         """The bulk tension's weight of the distance to the free surface (0 there, 1 in
@@ -600,11 +616,18 @@ class Simulation:
             dhc, body, weight = self._diffusion_terms()
         if half is not None:
             if rate:
+                body_out = None
+                if body is not None:   # the balanced form: the next step's body too
+                    if self._body_new is None or self._body_new.shape != ps.body.shape:
+                        self._body_new = np.zeros_like(ps.body)
+                    body_out = self._body_new
                 self.n_pairs = _core.accelerations_half(
                     ps.x, ps.vest, ps.rho, ps.p, ps.m, ps.phase, fl.query, *half.args(),
                     self.ckernel, self.domain.cbox, self.mu, self.cforce, self.gravity,
                     ps.a, self.n_threads, self._drho_new, ps.v, dhc, body,
-                    self.eos.c ** 2, weight)
+                    self.eos.c ** 2, weight, body_out)
+                if body_out is not None:   # the solids' rows stay zero in both
+                    ps.body, self._body_new = body_out, ps.body
             else:
                 self.n_pairs = _core.accelerations_half(
                     ps.x, ps.vest, ps.rho, ps.p, ps.m, ps.phase, fl.query, *half.args(),
@@ -622,6 +645,11 @@ class Simulation:
                                       fl.nbrs, self.ckernel, self.domain.cbox, 0.0, dhc,
                                       self._drho_new, self.n_threads, body,
                                       self.eos.c ** 2, weight)
+                if body is not None:   # the next step's body, as the half list's pass
+                    _core.body_acceleration(ps.x, ps.m, ps.phase, fl.query, fl.offsets,
+                                            fl.nbrs, self.ckernel, self.domain.cbox,
+                                            self.cforce, self.gravity, ps.body,
+                                            self.n_threads)
         if rate and self._step_dt is None:   # set-up: the first rate, nothing to correct
             ps.drho[fl.query] = self._drho_new[fl.query]
         if getattr(self.eos, "tic", False):
@@ -840,6 +868,8 @@ class Simulation:
             pre = f"{key}."
             obj.restore({k[len(pre):]: v for k, v in attrs.items() if k.startswith(pre)})
         self._restored = True
+        # a checkpoint of the Verlet scheme holds the body of its last pass
+        self._body_valid = "body" in a
         self._restored_x_build = np.array(a["x_build"], dtype=float, order="C", copy=True)
         if self._attached:
             self._rebuild_from(self._restored_x_build)

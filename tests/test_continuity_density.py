@@ -341,12 +341,15 @@ def test_the_momentum_pass_rate_equals_the_full_rows(lattice, const, form):
             sim.ckernel, sim.domain.cbox, const.MU, sim.cforce, np.zeros(3))
     plain = np.zeros_like(ps.a)
     _core.accelerations_half(*args, plain, 1)
-    rates, accs = [], []
+    rates, accs, bodies = [], [], []
     for threads in (1, 2):
         acc, out = np.zeros_like(ps.a), np.full(len(ps), np.nan)
-        _core.accelerations_half(*args, acc, threads, out, ps.v, dhc, body, c2, weight)
+        bout = None if body is None else np.zeros_like(ps.a)
+        _core.accelerations_half(*args, acc, threads, out, ps.v, dhc, body, c2, weight,
+                                 bout)
         rates.append(out)
         accs.append(acc)
+        bodies.append(bout)
     f = fl.query
     scale = np.max(np.abs(full[f]))
     assert scale > 0
@@ -355,9 +358,18 @@ def test_the_momentum_pass_rate_equals_the_full_rows(lattice, const, form):
     want = ref.continuity_rate(ps.x, u, ps.rho, ps.m, ps.phase, sim.h, ref.wendland_c2_dwdr,
                                dhc, *_box(sim), body=body, c2=c2, weight=weight)
     assert np.max(np.abs(rates[0][f] - want[f])) < 1e-9 * scale
+    if body is not None:
+        # the balanced form's next body, written by the same pass: bitwise the body pass
+        want_b = np.zeros_like(ps.a)
+        _core.body_acceleration_half(ps.x, ps.m, ps.phase, fl.query, *half.args(),
+                                     sim.ckernel, sim.domain.cbox, sim.cforce, np.zeros(3),
+                                     want_b, 1)
+        assert np.array_equal(bodies[0][f], want_b[f]) and np.any(want_b[f] != 0.0)
     if pf.openmp_enabled():
         assert np.array_equal(rates[0], rates[1], equal_nan=True)   # solids: untouched
         assert np.array_equal(accs[0], accs[1])
+        if body is not None:
+            assert np.array_equal(bodies[0], bodies[1])
 
 
 def test_the_verlet_step_is_the_trapezoid(slab, const):
@@ -391,13 +403,62 @@ def test_the_verlet_step_is_the_trapezoid(slab, const):
     assert np.max(np.abs(r_new[f] - want[f])) < 1e-9 * scale
 
 
+def test_the_verlet_balanced_form_takes_the_last_pass_s_body(slab, const):
+    """The Verlet scheme with the balanced diffusion: the momentum pass also writes the
+    body acceleration (g + the pairwise force's) at its positions, which the next
+    step's diffusion takes (one step old: no body pass of its own); the first step
+    finds it by the body pass."""
+    from pysph_frac import _core
+
+    sim = _slab_sim(slab, const, density_integration="verlet")
+    assert sim.density_diffusion_form == "balanced"
+    calls = {"n": 0}
+    real = _core.body_acceleration_half
+
+    def counted(*a, **k):
+        calls["n"] += 1
+        return real(*a, **k)
+
+    _core.body_acceleration_half = counted
+    try:
+        sim.run(n_steps=4)
+    finally:
+        _core.body_acceleration_half = real
+    assert calls["n"] == 1                    # the first pass only
+    ps, fl, half = sim.particles, sim.nlist.fluid, sim.nlist.half
+    f = fl.query
+    now = np.zeros_like(ps.a)
+    _core.body_acceleration_half(ps.x, ps.m, ps.phase, f, *half.args(), sim.ckernel,
+                                 sim.domain.cbox, sim.cforce, sim.gravity, now, 1)
+    assert np.array_equal(ps.body[f], now[f])         # the state carries this pass's body
+    body_n = ps.body.copy()
+    order = np.argsort(ps.id)
+    rho_n, r_n = ps.rho[order].copy(), ps.drho[order].copy()
+    dt = sim.dt
+    sim.run(n_steps=1)
+    ps = sim.particles
+    order2 = np.argsort(ps.id)
+    assert np.array_equal(order, order2)      # no reordering in this step (checked)
+    pred = rho_n + dt * r_n
+    u = np.where((ps.phase == pf.FLUID)[:, None], ps.vest, ps.v)
+    dhc = 0.1 * 0.5 * sim.h * sim.eos.c
+    want = ref.continuity_rate(ps.x, u, pred[np.argsort(order)], ps.m, ps.phase, sim.h,
+                               ref.wendland_c2_dwdr, dhc, *_box(sim), body=body_n,
+                               c2=sim.eos.c ** 2)
+    fluid = ps.phase == pf.FLUID
+    scale = np.max(np.abs(want[fluid]))
+    assert np.max(np.abs(ps.drho[fluid] - want[fluid])) < 1e-9 * scale
+
+
 def test_an_old_checkpoint_without_the_rate_restarts(slab, const, tmp_path):
-    """A checkpoint written before the rate was a particle array lacks it: it loads,
-    and the rate starts from zero."""
+    """A checkpoint written before the rate and the body were particle arrays lacks
+    them: it loads, the rate starts from zero, and the Verlet scheme's balanced form
+    finds the body by its own pass at the first step."""
     sim = _slab_sim(slab, const)
     sim.run(n_steps=5)
     state = sim.get_state()
     del state["arrays"]["drho"]
+    del state["arrays"]["body"]
     path = tmp_path / "old.h5"
     save_checkpoint(path, state)
     fresh = _slab_sim(slab, const)
