@@ -257,6 +257,19 @@ def test_verlet_rebuild_criterion():
     assert not nl.needs_rebuild(ps, fluid, dom)
 
 
+def _built_with_directions(x, phase, dom, rng):
+    """Particles at x with these phases, their Verlet lists built, the fluid indices
+    and a random unit direction per fluid particle."""
+    ps = _particles(x, np.zeros(len(x)))
+    ps.phase[:] = phase
+    nl = VerletNeighbours(H, SKIN)
+    nl.build(ps, dom, pf.WendlandC2(h=H).compiled(), 1)
+    fluid = ps.indices(pf.FLUID)
+    d = rng.normal(size=(len(fluid), 3))
+    d /= np.linalg.norm(d, axis=1)[:, None]
+    return ps, nl, fluid, d
+
+
 def _assert_rows_hold_every_pair_within_h(nl, ps, fluid, lo, hi, per):
     """Brute force: every pair now within h is in the fluid rows, and every fluid
     particle within h of a solid is in that solid's row."""
@@ -280,16 +293,10 @@ def test_verlet_list_complete_while_no_rebuild_is_due(seed):
     lo, hi, per, x = _case("mixed_lattice")
     rng = np.random.default_rng(seed)
     ph = np.where(rng.random(len(x)) < 0.4, pf.SOLID, pf.FLUID).astype(np.int8)
-    ps = _particles(x, np.zeros(len(x)))
-    ps.phase[:] = ph
     dom = pf.Domain(lo, hi, per)
-    nl = VerletNeighbours(H, SKIN)
-    nl.build(ps, dom, pf.WendlandC2(h=H).compiled(), 1)
-    fluid = ps.indices(pf.FLUID)
+    ps, nl, fluid, d = _built_with_directions(x, ph, dom, rng)
     xb = nl.x_build
     # random directions, lengths scaled so that the two largest sum to 0.999 skin
-    d = rng.normal(size=(len(fluid), 3))
-    d /= np.linalg.norm(d, axis=1)[:, None]
     mag = rng.random(len(fluid)) * 0.3 * SKIN
     i, j = rng.choice(len(fluid), 2, replace=False)
     mag[i], mag[j] = 0.5 * SKIN, 0.499 * SKIN
@@ -315,14 +322,8 @@ def test_a_list_kept_after_the_check_holds_every_pair(case):
     dom = pf.Domain(lo, hi, per)
     kept = rebuilt = 0
     for trial in range(40):
-        ps = _particles(x0, np.zeros(len(x0)))
-        ps.phase[:] = ph
-        nl = VerletNeighbours(H, SKIN)
-        nl.build(ps, dom, pf.WendlandC2(h=H).compiled(), 1)
-        fluid = ps.indices(pf.FLUID)
+        ps, nl, fluid, d = _built_with_directions(x0, ph, dom, rng)
         xb = nl.x_build
-        d = rng.normal(size=(len(fluid), 3))
-        d /= np.linalg.norm(d, axis=1)[:, None]
         mag = rng.random(len(fluid)) * 0.5 * SKIN
         fast = rng.choice(len(fluid), int(rng.integers(1, 6)), replace=False)
         mag[fast] = rng.uniform(0.5, 1.5, len(fast)) * SKIN
