@@ -15,6 +15,24 @@ cdef inline double pair_r2(const double* x, int i, int j, const BoxC* box,
     return d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
 
 
+cdef inline double diffused_difference(int i, int j, const double* rho, const double* bf,
+                                       double half_ic2, const double* wd,
+                                       const double* d) noexcept nogil:
+    """The density diffusion's difference of the fluid pair (i, j), d = x_i - x_j:
+    rho_i - rho_j, less what the body forces hold at rest when bf is given (grad P =
+    rho b: rho_j - rho_i = (rho b)_ij . x_ji / c^2, half_ic2 = 1/(2 c^2)), times the
+    smaller of the two weights when wd is given (symmetric, so the diffusion still
+    conserves sum_i V_i rho_i)."""
+    cdef double psi = rho[i] - rho[j]
+    if bf != NULL:
+        psi = psi - half_ic2 * ((rho[i] * bf[3 * i] + rho[j] * bf[3 * j]) * d[0]
+                                + (rho[i] * bf[3 * i + 1] + rho[j] * bf[3 * j + 1]) * d[1]
+                                + (rho[i] * bf[3 * i + 2] + rho[j] * bf[3 * j + 2]) * d[2])
+    if wd != NULL:
+        psi = psi * (wd[i] if wd[i] < wd[j] else wd[j])
+    return psi
+
+
 cdef inline const double* vec_ptr(double[:, ::1] a):
     return &a[0, 0] if a.shape[0] > 0 else NULL
 
@@ -657,8 +675,6 @@ cdef inline void rate_term(int i, int j, const AccelArgs* A, double fr, const do
     conv = F v_ij . r_ij (i takes m_j conv, a fluid j m_i conv) and, for a fluid j
     with the diffusion, diff = F psi_ij (i takes V_j diff, j takes -V_i diff)."""
     cdef const double* vj
-    cdef double psi, ww
-    cdef const double* rho = A.rho
     if A.phase[j] == 0:
         vj = A.vest
     else:
@@ -669,16 +685,7 @@ cdef inline void rate_term(int i, int j, const AccelArgs* A, double fr, const do
     if Diff_t is FlagOff or A.phase[j] != 0:
         diff[0] = 0.0
         return
-    psi = rho[i] - rho[j]
-    if A.bf != NULL:
-        psi = psi - A.half_ic2 * (
-            (rho[i] * A.bf[3 * i] + rho[j] * A.bf[3 * j]) * d[0]
-            + (rho[i] * A.bf[3 * i + 1] + rho[j] * A.bf[3 * j + 1]) * d[1]
-            + (rho[i] * A.bf[3 * i + 2] + rho[j] * A.bf[3 * j + 2]) * d[2])
-    if A.wd != NULL:
-        ww = A.wd[i] if A.wd[i] < A.wd[j] else A.wd[j]
-        psi = psi * ww
-    diff[0] = psi * fr
+    diff[0] = diffused_difference(i, j, A.rho, A.bf, A.half_ic2, A.wd, d) * fr
 
 
 cdef long long accel_slab_t(int s, const HalfArgs* H, const AccelArgs* A, Visc_t visc,
@@ -957,8 +964,6 @@ cdef void continuity_row(int i, long long k0, long long k1, const double* x,
                          double* out) noexcept nogil:
     cdef double d[3]
     cdef double h2 = kp.h * kp.h, r2, fr, bj, s = 0.0, diff = 0.0, psi
-    cdef double rhoi = rho[i]
-    cdef double wi = wd[i] if wd != NULL else 1.0
     cdef long long k
     cdef int j, a
     for k in range(k0, k1):
@@ -975,17 +980,7 @@ cdef void continuity_row(int i, long long k0, long long k1, const double* x,
         s += m[j] * fr * ((v[3 * i] - v[3 * j]) * d[0] + (v[3 * i + 1] - v[3 * j + 1]) * d[1]
                           + (v[3 * i + 2] - v[3 * j + 2]) * d[2])
         if phase[j] == 0:
-            psi = rhoi - rho[j]
-            if bf != NULL:
-                # less the difference the body forces hold at rest: grad P = rho b,
-                # rho_j - rho_i = (rho b)_ij . x_ji / c^2, x_ji = -d
-                psi = psi - half_ic2 * ((rhoi * bf[3 * i] + rho[j] * bf[3 * j]) * d[0]
-                                        + (rhoi * bf[3 * i + 1] + rho[j] * bf[3 * j + 1]) * d[1]
-                                        + (rhoi * bf[3 * i + 2] + rho[j] * bf[3 * j + 2]) * d[2])
-            if wd != NULL:
-                # the pair's weight: the smaller of the two particles' (symmetric, so
-                # the diffusion still conserves sum_i V_i rho_i)
-                psi = psi * (wi if wi < wd[j] else wd[j])
+            psi = diffused_difference(i, j, rho, bf, half_ic2, wd, d)
             diff += m[j] / rho[j] * psi * fr
     out[i] = s + 2.0 * dhc * diff
 
@@ -1054,7 +1049,7 @@ cdef inline void continuity_pair(int i, int j, const double* xm, const double* v
     (the same convective term with m_i for m_j; the diffused difference changes sign;
     vol = m/rho).  conv_j and diff_j stay untouched for a solid j and beyond h."""
     cdef double d[3]
-    cdef double r2 = pair_r2(xm, i, j, box, d), fr, psi, vd, ww
+    cdef double r2 = pair_r2(xm, i, j, box, d), fr, psi, vd
     if r2 >= h2 or r2 == 0.0:
         return
     fr = kernel_fr(kp, sqrt(r2))
@@ -1066,15 +1061,7 @@ cdef inline void continuity_pair(int i, int j, const double* xm, const double* v
     conv_j[0] += m[i] * vd
     if not do_diff:
         return
-    psi = rho[i] - rho[j]
-    if bf != NULL:
-        psi = psi - half_ic2 * ((rho[i] * bf[3 * i] + rho[j] * bf[3 * j]) * d[0]
-                                + (rho[i] * bf[3 * i + 1] + rho[j] * bf[3 * j + 1]) * d[1]
-                                + (rho[i] * bf[3 * i + 2] + rho[j] * bf[3 * j + 2]) * d[2])
-    if wd != NULL:
-        ww = wd[i] if wd[i] < wd[j] else wd[j]
-        psi = psi * ww
-    psi = psi * fr
+    psi = diffused_difference(i, j, rho, bf, half_ic2, wd, d) * fr
     diff_i[0] += vol[j] * psi
     diff_j[0] -= vol[i] * psi
 

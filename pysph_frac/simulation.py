@@ -472,14 +472,18 @@ class Simulation:
         n = len(ps)
         dhc = self.density_diffusion * 0.5 * self.h * self.eos.c
         body = None
-        if (dhc > 0 and self.density_diffusion_form != "uniform" and self._rate_in_force_pass
-                and self._body_valid):
-            # the Verlet scheme: the body of the last momentum pass (one step old)
-            return dhc, self.particles.body, self._diffusion_weight_or_none(dhc)
         if dhc > 0 and self.density_diffusion_form != "uniform":
-            if self._body is None or len(self._body) != n:
-                self._body = np.zeros((n, 3))
-            body = self._body
+            if self._rate_in_force_pass:
+                # the Verlet scheme: the body of the last momentum pass (one step old);
+                # only its first pass finds it here
+                body = ps.body
+                if self._body_valid:
+                    return dhc, body, self._diffusion_weight_or_none(dhc)
+                self._body_valid = True
+            else:
+                if self._body is None or len(self._body) != n:
+                    self._body = np.zeros((n, 3))
+                body = self._body
             half = self.nlist.half
             if half is not None:
                 _core.body_acceleration_half(ps.x, ps.m, ps.phase, fl.query, *half.args(),
@@ -489,11 +493,6 @@ class Simulation:
                 _core.body_acceleration(ps.x, ps.m, ps.phase, fl.query, fl.offsets,
                                         fl.nbrs, self.ckernel, self.domain.cbox,
                                         self.cforce, self.gravity, body, self.n_threads)
-        if body is not None and self._rate_in_force_pass:
-            # the first pass of the Verlet scheme: the body at the start, exact
-            self.particles.body[:] = body
-            self._body_valid = True
-            body = self.particles.body
         return dhc, body, self._diffusion_weight_or_none(dhc)
 
     def _diffusion_weight_or_none(self, dhc: float) -> np.ndarray | None:
@@ -615,24 +614,21 @@ class Simulation:
                 self._drho_new = np.zeros(n)
             dhc, body, weight = self._diffusion_terms()
         if half is not None:
+            drho = body_out = None
             if rate:
-                body_out = None
+                drho = self._drho_new
                 if body is not None:   # the balanced form: the next step's body too
                     if self._body_new is None or self._body_new.shape != ps.body.shape:
                         self._body_new = np.zeros_like(ps.body)
                     body_out = self._body_new
-                self.n_pairs = _core.accelerations_half(
-                    ps.x, ps.vest, ps.rho, ps.p, ps.m, ps.phase, fl.query, *half.args(),
-                    self.ckernel, self.domain.cbox, self.mu, self.cforce, self.gravity,
-                    ps.a, self.n_threads, self._drho_new, ps.v, dhc, body,
-                    self.eos.c ** 2, weight, body_out)
-                if body_out is not None:   # the solids' rows stay zero in both
-                    ps.body, self._body_new = body_out, ps.body
             else:
-                self.n_pairs = _core.accelerations_half(
-                    ps.x, ps.vest, ps.rho, ps.p, ps.m, ps.phase, fl.query, *half.args(),
-                    self.ckernel, self.domain.cbox, self.mu, self.cforce, self.gravity,
-                    ps.a, self.n_threads)
+                dhc, body, weight = 0.0, None, None
+            self.n_pairs = _core.accelerations_half(
+                ps.x, ps.vest, ps.rho, ps.p, ps.m, ps.phase, fl.query, *half.args(),
+                self.ckernel, self.domain.cbox, self.mu, self.cforce, self.gravity, ps.a,
+                self.n_threads, drho, ps.v, dhc, body, self.eos.c ** 2, weight, body_out)
+            if body_out is not None:   # the solids' rows stay zero in both
+                ps.body, self._body_new = body_out, ps.body
         else:
             self.n_pairs = _core.accelerations(
                 ps.x, ps.vest, ps.rho, ps.p, ps.m, ps.phase, fl.query, fl.offsets, fl.nbrs,
