@@ -71,7 +71,14 @@ def openmp_flags():
 
 
 omp_c, omp_l = openmp_flags()
-extra_compile = ["-O3", "-ffp-contract=off"] if sys.platform != "win32" else ["/O2"]
+# -ffp-contract=off: no fused multiply-adds, so the compiled loops round as the NumPy
+# references do on every machine.  -fno-math-errno: sqrt is the bare instruction; with
+# errno kept, gcc adds a libm call path per sqrt that acts as a memory clobber, and the
+# pair loops reload their operands after every one.
+if sys.platform != "win32":
+    extra_compile = ["-O3", "-ffp-contract=off", "-fno-math-errno"]
+else:
+    extra_compile = ["/O2"]
 
 ext = Extension(
     "pysph_frac._core",

@@ -50,8 +50,27 @@ cdef struct KernelC:
 # The analytic forms are written branch-free with t = max(1 - q, 0): they vanish
 # exactly for r >= h, so the pair loops need no unpredictable `r < h` branch.
 
+cdef extern from *:
+    """
+    /* max(a, 0) without a branch: where a changes sign between the pairs of a row
+       (the cubic-spline shapes of the pairwise force), a branch is mispredicted
+       about half the time.  MAXSD returns its second operand unless the first is
+       greater, which is exactly (a > 0 ? a : 0), NaN and -0 included. */
+    #if defined(__SSE2__) || defined(_M_X64)
+      #include <emmintrin.h>
+      static inline double psf_pos(double a) {
+          return _mm_cvtsd_f64(_mm_max_sd(_mm_set_sd(a), _mm_setzero_pd()));
+      }
+    #else
+      static inline double psf_pos(double a) { return a > 0.0 ? a : 0.0; }
+    #endif
+    """
+    double psf_pos(double a) noexcept nogil
+
+
 cdef inline double pos(double a) noexcept nogil:
-    return a if a > 0.0 else 0.0
+    """max(a, 0), branch-free."""
+    return psf_pos(a)
 
 
 cdef inline double kernel_w(const KernelC* k, double r) noexcept nogil:
@@ -96,12 +115,6 @@ cdef struct ForceC:
     # are never evaluated)
 
 
-cdef inline double spline_shape(double q) noexcept nogil:
-    """Unnormalised cubic-spline shape f(q) of docs/model.md section 5, branch-free."""
-    cdef double t = pos(1.0 - q), u = pos(0.5 - q)
-    return 2.0 * t * t * t - 8.0 * u * u * u
-
-
 cdef inline double force_shape(const ForceC* f, double r, int sf) noexcept nogil:
     """Dimensionless radial shape of the pairwise force; positive = repulsion.
 
@@ -109,8 +122,15 @@ cdef inline double force_shape(const ForceC* f, double r, int sf) noexcept nogil
     tabulated one may differ between the two kinds of pair."""
     cdef double q = r * f.inv_h
     cdef double t
+    cdef double a, b, c
     if f.kind == F_TSK2019:
-        return 8.0 * spline_shape(2.0 * q) - spline_shape(q)
+        # 8 f(2q) - f(q), f(q) = 2 (1-q)+^3 - 8 (1/2-q)+^3 the cubic-spline shape of
+        # docs/model.md section 5, is 136 a^3 - 512 b^3 - 2 c^3 with a = (1/2-q)+,
+        # b = (1/4-q)+, c = (1-q)+ (as (1-2q)+ = 2a, (1/2-2q)+ = 2b): three cubes
+        a = pos(0.5 - q)
+        b = pos(0.25 - q)
+        c = pos(1.0 - q)
+        return 136.0 * (a * a * a) - 512.0 * (b * b * b) - 2.0 * (c * c * c)
     elif f.kind == F_COSINE:
         return cos(1.5 * M_PI * q) if q < 1.0 else 0.0
     elif f.kind == F_SMOOTH:

@@ -497,9 +497,18 @@ cdef inline void density_slab_t(int s, const HalfArgs* H, const double* x, const
     also the phase number densities and the solid colour gradient of the wall."""
     cdef double sum_i, r2, r, w, mi, cf, h2 = kp.h * kp.h
     cdef double nf_i = 0.0, ns_i = 0.0, gx = 0.0, gy = 0.0, gz = 0.0
-    cdef double d[3]
+    cdef double* d
+    cdef double dw[3]
+    cdef int cj[CHUNK]
+    cdef double cd[3 * CHUNK]
+    cdef double cr2[CHUNK]
     cdef long long q, k
-    cdef int i, j
+    cdef int i, j, c, nc
+    cdef RowC R
+    # local copies: the stores to rho could alias the structs' fields
+    cdef BoxC bx = box[0]
+    cdef KernelC kc = kp[0]
+    kp = &kc
     for q in range(H.srow[s], H.srow[s + 1]):
         i = H.query[q]
         mi = m[i]
@@ -510,11 +519,17 @@ cdef inline void density_slab_t(int s, const HalfArgs* H, const double* x, const
             gx = 0.0
             gy = 0.0
             gz = 0.0
-        for k in range(H.hoffs[q], H.hoffs[q + 1]):
-            j = H.nb[k]
-            r2 = pair_r2(x, i, j, box, d)
-            if r2 < h2:
-                r = sqrt(r2)
+        R.x[0] = x[3 * i]
+        R.x[1] = x[3 * i + 1]
+        R.x[2] = x[3 * i + 2]
+        k = H.hoffs[q]
+        while k < H.hoffs[q + 1]:
+            nc = within_h(&R, x, H.nb, k, H.hoffs[q + 1], &bx, h2, cj, cd, cr2)
+            k += CHUNK
+            for c in range(nc):
+                j = cj[c]
+                d = &cd[3 * c]
+                r = sqrt(cr2[c])
                 w = kernel_w(kp, r)
                 sum_i += m[j] * w
                 if phase[j] == 0:
@@ -541,7 +556,7 @@ cdef inline void density_slab_t(int s, const HalfArgs* H, const double* x, const
         for q in range(H.nwrap):
             i = H.query[H.wrap_q[q]]
             j = H.nb[H.wrap_k[q]]
-            r2 = pair_r2(x, i, j, box, d)
+            r2 = pair_r2(x, i, j, box, dw)
             if r2 < h2:
                 w = kernel_w(kp, sqrt(r2))
                 rho[j] += m[i] * w
@@ -636,8 +651,44 @@ ctypedef fused Diff_t:
     FlagBody
 
 
-cdef inline double pair_term(int i, int j, const AccelArgs* A, double r2, const double* d,
-                             double* G, Visc_t visc, Force_t force,
+cdef struct RowC:
+    # the row particle's values, copied into locals once per row: the pair loop's
+    # stores to acc could alias the arrays, so the compiler would reload them per pair
+    int i
+    int phase
+    double x[3]
+    double v[3]
+    double pr
+    double irho
+    double im
+
+
+cdef inline void load_row(RowC* R, int i, const AccelArgs* A) noexcept nogil:
+    R.i = i
+    R.phase = A.phase[i]
+    R.x[0] = A.x[3 * i]
+    R.x[1] = A.x[3 * i + 1]
+    R.x[2] = A.x[3 * i + 2]
+    R.v[0] = A.vest[3 * i]
+    R.v[1] = A.vest[3 * i + 1]
+    R.v[2] = A.vest[3 * i + 2]
+    R.pr = A.pr[i]
+    R.irho = A.irho[i]
+    R.im = A.im[i]
+
+
+cdef inline double row_r2(const RowC* R, const double* x, int j, const BoxC* box,
+                          double* d) noexcept nogil:
+    """`pair_r2` with the row particle's position from R."""
+    d[0] = R.x[0] - x[3 * j]
+    d[1] = R.x[1] - x[3 * j + 1]
+    d[2] = R.x[2] - x[3 * j + 2]
+    min_image(box, d)
+    return d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
+
+
+cdef inline double pair_term(const RowC* R, int j, const AccelArgs* A, double r2,
+                             const double* d, double* G, Visc_t visc, Force_t force,
                              double* gpf) noexcept nogil:
     """G_ij: a_i gets m_j G_ij and a_j gets -m_i G_ij (the terms of `accel_row`).
 
@@ -650,25 +701,22 @@ cdef inline double pair_term(int i, int j, const AccelArgs* A, double r2, const 
     cdef const KernelC* kp = A.kp
     cdef double r = sqrt(r2), fr = kernel_fr(kp, r)
     cdef double rmin = 1e-12 * kp.h, gv
-    cdef double gp = -(A.pr[i] + A.pr[j]) * fr
-    cdef int pi, pj
+    cdef double gp = -(R.pr + A.pr[j]) * fr
     if Force_t is FlagOn:
-        pi = A.phase[i]
-        pj = A.phase[j]
-        gpf[0] = pair_force_over_r(A.fp, pi, pj, r, rmin) * (A.im[i] * A.im[j])
+        gpf[0] = pair_force_over_r(A.fp, R.phase, A.phase[j], r, rmin) * (R.im * A.im[j])
         gp = gp + gpf[0]
     G[0] = gp * d[0]
     G[1] = gp * d[1]
     G[2] = gp * d[2]
     if Visc_t is FlagOn:
-        gv = A.two_mu * (A.irho[i] * A.irho[j]) * fr
-        G[0] = G[0] + gv * (A.vest[3 * i] - A.vest[3 * j])
-        G[1] = G[1] + gv * (A.vest[3 * i + 1] - A.vest[3 * j + 1])
-        G[2] = G[2] + gv * (A.vest[3 * i + 2] - A.vest[3 * j + 2])
+        gv = A.two_mu * (R.irho * A.irho[j]) * fr
+        G[0] = G[0] + gv * (R.v[0] - A.vest[3 * j])
+        G[1] = G[1] + gv * (R.v[1] - A.vest[3 * j + 1])
+        G[2] = G[2] + gv * (R.v[2] - A.vest[3 * j + 2])
     return fr
 
 
-cdef inline void rate_term(int i, int j, const AccelArgs* A, double fr, const double* d,
+cdef inline void rate_term(const RowC* R, int j, const AccelArgs* A, double fr, const double* d,
                            Diff_t diffusion, double* conv, double* diff) noexcept nogil:
     """The continuity rate's pair (i, j) at the pass's positions, as
     `continuity_pair` with the velocities vest (a solid j: its wall velocity vwall):
@@ -679,13 +727,36 @@ cdef inline void rate_term(int i, int j, const AccelArgs* A, double fr, const do
         vj = A.vest
     else:
         vj = A.vwall
-    conv[0] = fr * ((A.vest[3 * i] - vj[3 * j]) * d[0]
-                    + (A.vest[3 * i + 1] - vj[3 * j + 1]) * d[1]
-                    + (A.vest[3 * i + 2] - vj[3 * j + 2]) * d[2])
+    conv[0] = fr * ((R.v[0] - vj[3 * j]) * d[0]
+                    + (R.v[1] - vj[3 * j + 1]) * d[1]
+                    + (R.v[2] - vj[3 * j + 2]) * d[2])
     if Diff_t is FlagOff or A.phase[j] != 0:
         diff[0] = 0.0
         return
-    diff[0] = diffused_difference(i, j, A.rho, A.bf, A.half_ic2, A.wd, d) * fr
+    diff[0] = diffused_difference(R.i, j, A.rho, A.bf, A.half_ic2, A.wd, d) * fr
+
+
+cdef enum:
+    CHUNK = 64    # candidates screened at a time by `within_h`
+
+
+cdef inline int within_h(const RowC* R, const double* x, const int* nb, long long k0,
+                         long long k1, const BoxC* box, double h2, int* cj, double* cd,
+                         double* cr2) noexcept nogil:
+    """The candidates nb[k0 : min(k0 + CHUNK, k1)] closer than h to the row particle,
+    in their order: their indices, separations x_i - x_j and squared distances;
+    returns how many.  Every candidate is written, and the count only advances past
+    those within h, so the loop has no data-dependent branch."""
+    cdef long long k, kend = k0 + CHUNK if k0 + CHUNK < k1 else k1
+    cdef int n = 0, j
+    cdef double r2
+    for k in range(k0, kend):
+        j = nb[k]
+        r2 = row_r2(R, x, j, box, &cd[3 * n])
+        cj[n] = j
+        cr2[n] = r2
+        n += <int>(r2 < h2)
+    return n
 
 
 cdef long long accel_slab_t(int s, const HalfArgs* H, const AccelArgs* A, Visc_t visc,
@@ -697,13 +768,31 @@ cdef long long accel_slab_t(int s, const HalfArgs* H, const AccelArgs* A, Visc_t
     cdef double h2 = A.kp.h * A.kp.h, r2, mi, mj, ax, ay, az, fr
     cdef double ri = 0.0, conv = 0.0, diff = 0.0, voli = 0.0
     cdef double gpf = 0.0, bx = 0.0, by = 0.0, bz = 0.0
-    cdef double d[3]
+    cdef double* d
+    cdef double dw[3]
     cdef double G[3]
-    cdef double* acc = A.acc
+    cdef int cj[CHUNK]
+    cdef double cd[3 * CHUNK]
+    cdef double cr2[CHUNK]
     cdef long long q, k, npairs = 0
-    cdef int i, j
+    cdef int i, j, c, nc
+    # local copies: the stores through acc could alias the structs' fields
+    cdef AccelArgs L = A[0]
+    cdef BoxC box = A.box[0]
+    cdef KernelC kern = A.kp[0]
+    cdef ForceC frc
+    cdef RowC R
+    if Force_t is FlagOn:
+        frc = A.fp[0]
+        L.fp = &frc
+    L.box = &box
+    L.kp = &kern
+    A = &L
+    cdef double* acc = L.acc
+    cdef const int* slab = H.slab
     for q in range(H.srow[s], H.srow[s + 1]):
         i = H.query[q]
+        load_row(&R, i, A)
         mi = A.m[i]
         ax = 0.0
         ay = 0.0
@@ -716,43 +805,48 @@ cdef long long accel_slab_t(int s, const HalfArgs* H, const AccelArgs* A, Visc_t
             bx = 0.0
             by = 0.0
             bz = 0.0
-        for k in range(H.hoffs[q], H.hoffs[q + 1]):
-            j = H.nb[k]
-            r2 = pair_r2(A.x, i, j, A.box, d)
-            if r2 >= h2:
-                continue
-            fr = pair_term(i, j, A, r2, d, G, visc, force, &gpf)
-            mj = A.m[j]
-            ax += mj * G[0]
-            ay += mj * G[1]
-            az += mj * G[2]
-            if Rate_t is FlagOn:
-                rate_term(i, j, A, fr, d, diffusion, &conv, &diff)
-                ri += mj * conv
-                if Diff_t is not FlagOff:
-                    ri += A.dhc2 * (mj * A.irho[j]) * diff
-            if Diff_t is FlagBody:
-                if Force_t is FlagOn:
-                    bx += mj * (gpf * d[0])
-                    by += mj * (gpf * d[1])
-                    bz += mj * (gpf * d[2])
-            if A.phase[j] == 0:
-                npairs += 2
-                if H.slab[j] <= s + 1:
-                    acc[3 * j] -= mi * G[0]
-                    acc[3 * j + 1] -= mi * G[1]
-                    acc[3 * j + 2] -= mi * G[2]
-                    if Rate_t is FlagOn:
-                        A.drho[j] += mi * conv
-                        if Diff_t is not FlagOff:
-                            A.drho[j] -= A.dhc2 * voli * diff
-                    if Diff_t is FlagBody:
-                        if Force_t is FlagOn:
-                            A.bout[3 * j] -= mi * (gpf * d[0])
-                            A.bout[3 * j + 1] -= mi * (gpf * d[1])
-                            A.bout[3 * j + 2] -= mi * (gpf * d[2])
-            else:
-                npairs += 1
+        k = H.hoffs[q]
+        while k < H.hoffs[q + 1]:
+            # the candidates within h first, branch-free (a third of the stored pairs
+            # lie beyond h, in no predictable order), then the pair terms unbranched
+            nc = within_h(&R, A.x, H.nb, k, H.hoffs[q + 1], A.box, h2, cj, cd, cr2)
+            k += CHUNK
+            for c in range(nc):
+                j = cj[c]
+                d = &cd[3 * c]
+                r2 = cr2[c]
+                fr = pair_term(&R, j, A, r2, d, G, visc, force, &gpf)
+                mj = A.m[j]
+                ax += mj * G[0]
+                ay += mj * G[1]
+                az += mj * G[2]
+                if Rate_t is FlagOn:
+                    rate_term(&R, j, A, fr, d, diffusion, &conv, &diff)
+                    ri += mj * conv
+                    if Diff_t is not FlagOff:
+                        ri += A.dhc2 * (mj * A.irho[j]) * diff
+                if Diff_t is FlagBody:
+                    if Force_t is FlagOn:
+                        bx += mj * (gpf * d[0])
+                        by += mj * (gpf * d[1])
+                        bz += mj * (gpf * d[2])
+                if A.phase[j] == 0:
+                    npairs += 2
+                    if slab[j] <= s + 1:
+                        acc[3 * j] -= mi * G[0]
+                        acc[3 * j + 1] -= mi * G[1]
+                        acc[3 * j + 2] -= mi * G[2]
+                        if Rate_t is FlagOn:
+                            A.drho[j] += mi * conv
+                            if Diff_t is not FlagOff:
+                                A.drho[j] -= A.dhc2 * voli * diff
+                        if Diff_t is FlagBody:
+                            if Force_t is FlagOn:
+                                A.bout[3 * j] -= mi * (gpf * d[0])
+                                A.bout[3 * j + 1] -= mi * (gpf * d[1])
+                                A.bout[3 * j + 2] -= mi * (gpf * d[2])
+                else:
+                    npairs += 1
         acc[3 * i] += ax
         acc[3 * i + 1] += ay
         acc[3 * i + 2] += az
@@ -766,15 +860,17 @@ cdef long long accel_slab_t(int s, const HalfArgs* H, const AccelArgs* A, Visc_t
         for q in range(H.nwrap):
             i = H.query[H.wrap_q[q]]
             j = H.nb[H.wrap_k[q]]
-            r2 = pair_r2(A.x, i, j, A.box, d)
+            load_row(&R, i, A)
+            d = dw
+            r2 = row_r2(&R, A.x, j, A.box, d)
             if r2 < h2:
-                fr = pair_term(i, j, A, r2, d, G, visc, force, &gpf)
+                fr = pair_term(&R, j, A, r2, d, G, visc, force, &gpf)
                 mi = A.m[i]
                 acc[3 * j] -= mi * G[0]
                 acc[3 * j + 1] -= mi * G[1]
                 acc[3 * j + 2] -= mi * G[2]
                 if Rate_t is FlagOn:
-                    rate_term(i, j, A, fr, d, diffusion, &conv, &diff)
+                    rate_term(&R, j, A, fr, d, diffusion, &conv, &diff)
                     A.drho[j] += mi * conv
                     if Diff_t is not FlagOff:
                         A.drho[j] -= A.dhc2 * (mi * A.irho[i]) * diff
