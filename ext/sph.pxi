@@ -489,6 +489,11 @@ cdef struct PhaseOut:
     const double* rho_solid   # the densities the colour gradient divides by
 
 
+cdef inline double max0(double a) noexcept nogil:
+    # as `pos`, written as a select that gcc vectorises (maxpd or a compare and mask)
+    return a if a > 0.0 else 0.0
+
+
 cdef inline void density_slab_t(int s, const HalfArgs* H, const double* x, const double* m,
                                 const signed char* phase, const KernelC* kp,
                                 const BoxC* box, double w0, double* rho,
@@ -687,23 +692,93 @@ cdef inline double row_r2(const RowC* R, const double* x, int j, const BoxC* box
     return d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
 
 
-cdef inline double pair_term(const RowC* R, int j, const AccelArgs* A, double r2,
-                             const double* d, double* G, Visc_t visc, Force_t force,
-                             double* gpf) noexcept nogil:
+cdef void factors_wendland(int nc, const double* cr2, const KernelC* kp, const ForceC* fp,
+                           int pi, int fkind, double* cr, double* cfr,
+                           double* cpf) noexcept nogil:
+    """`pair_factors` for the Wendland C2 kernel with no pairwise force, the paper's
+    or the smooth one: the same operations in the same order as `kernel_fr` and
+    `pair_force_over_r`, so bitwise the same, but with the kind tests out of the loop
+    so that it vectorises (sqrtpd, divpd)."""
+    cdef int c
+    cdef double r, q, t, a, b, e, rr
+    cdef double k20 = -20.0 * kp.alpha, kih = kp.inv_h
+    cdef double fih = fp.inv_h, s0 = 0.0, q0 = 0.0, rmin = 1e-12 * kp.h
+    if fkind != F_NONE:
+        s0 = fp.s[pi][0]
+        q0 = fp.q0[pi]
+    if fkind == F_TSK2019:
+        for c in range(nc):
+            r = sqrt(cr2[c])
+            cr[c] = r
+            t = max0(1.0 - r * kih)
+            cfr[c] = k20 * t * t * t * kih * kih
+            q = r * fih
+            a = max0(0.5 - q)
+            b = max0(0.25 - q)
+            e = max0(1.0 - q)
+            rr = r if r > rmin else rmin
+            cpf[c] = s0 * (136.0 * (a * a * a) - 512.0 * (b * b * b) - 2.0 * (e * e * e)) / rr
+    elif fkind == F_SMOOTH:
+        for c in range(nc):
+            r = sqrt(cr2[c])
+            cr[c] = r
+            t = max0(1.0 - r * kih)
+            cfr[c] = k20 * t * t * t * kih * kih
+            q = r * fih
+            e = max0(1.0 - q)
+            rr = r if r > rmin else rmin
+            cpf[c] = s0 * (q * e * e * e * (q0 - q)) / rr
+    else:
+        for c in range(nc):
+            r = sqrt(cr2[c])
+            cr[c] = r
+            t = max0(1.0 - r * kih)
+            cfr[c] = k20 * t * t * t * kih * kih
+
+
+cdef inline void pair_factors(int nc, const double* cr2, const KernelC* kp,
+                              const ForceC* fp, int pi, double* cr, double* cfr,
+                              double* cpf, Force_t force) noexcept nogil:
+    """The scalar factors of a chunk of pairs, from their squared distances alone: r,
+    F = (1/r) dW/dr and, with the pairwise force, its coefficient against a fluid j,
+    s_{pi,0} shape(r) / r.  The iterations are independent (no gather, no store but
+    to the chunk's arrays), so the core overlaps their long chains (sqrt, the shape
+    polynomials, the division) instead of waiting on each pair's in turn."""
+    cdef double r, rmin = 1e-12 * kp.h
+    cdef int c
+    cdef int fkind = fp.kind if Force_t is FlagOn else F_NONE
+    if kp.kind == K_WENDLAND_C2 and (fkind == F_NONE or fkind == F_TSK2019
+                                     or fkind == F_SMOOTH):
+        factors_wendland(nc, cr2, kp, fp, pi, fkind, cr, cfr, cpf)
+        return
+    for c in range(nc):
+        r = sqrt(cr2[c])
+        cr[c] = r
+        cfr[c] = kernel_fr(kp, r)
+        if Force_t is FlagOn:
+            cpf[c] = pair_force_over_r(fp, pi, 0, r, rmin)
+
+
+cdef inline void pair_term(const RowC* R, int j, const AccelArgs* A, double r, double fr,
+                           double pf, const double* d, double* G, Visc_t visc,
+                           Force_t force, double* gpf) noexcept nogil:
     """G_ij: a_i gets m_j G_ij and a_j gets -m_i G_ij (the terms of `accel_row`).
 
     G_ij = -(P_i/rho_i^2 + P_j/rho_j^2) F r_ij + 2 mu/(rho_i rho_j) F v_ij
-           + s_ij shape(r) r_ij / (r m_i m_j),   F = (1/r) dW/dr.
-    P/rho^2, 1/rho and 1/m come from per-particle arrays: no division per pair but
-    the 1/r of the pairwise force.  Returns F (the continuity rate's factor); with the
-    pairwise force, gpf = its part of the coefficient of r_ij.
+           + s_ij shape(r) r_ij / (r m_i m_j),   F = (1/r) dW/dr,
+    with r, F and pf = s shape(r)/r against a fluid j from `pair_factors` (a solid j's
+    is evaluated here).  P/rho^2, 1/rho and 1/m come from per-particle arrays: no
+    division per pair but the 1/r of the pairwise force.  With the pairwise force,
+    gpf = its part of the coefficient of r_ij.
     """
-    cdef const KernelC* kp = A.kp
-    cdef double r = sqrt(r2), fr = kernel_fr(kp, r)
-    cdef double rmin = 1e-12 * kp.h, gv
+    cdef double gv
     cdef double gp = -(R.pr + A.pr[j]) * fr
+    cdef int pj
     if Force_t is FlagOn:
-        gpf[0] = pair_force_over_r(A.fp, R.phase, A.phase[j], r, rmin) * (R.im * A.im[j])
+        pj = A.phase[j]
+        if pj != 0:
+            pf = pair_force_over_r(A.fp, R.phase, pj, r, 1e-12 * A.kp.h)
+        gpf[0] = pf * (R.im * A.im[j])
         gp = gp + gpf[0]
     G[0] = gp * d[0]
     G[1] = gp * d[1]
@@ -713,7 +788,6 @@ cdef inline double pair_term(const RowC* R, int j, const AccelArgs* A, double r2
         G[0] = G[0] + gv * (R.v[0] - A.vest[3 * j])
         G[1] = G[1] + gv * (R.v[1] - A.vest[3 * j + 1])
         G[2] = G[2] + gv * (R.v[2] - A.vest[3 * j + 2])
-    return fr
 
 
 cdef inline void rate_term(const RowC* R, int j, const AccelArgs* A, double fr, const double* d,
@@ -774,6 +848,9 @@ cdef long long accel_slab_t(int s, const HalfArgs* H, const AccelArgs* A, Visc_t
     cdef int cj[CHUNK]
     cdef double cd[3 * CHUNK]
     cdef double cr2[CHUNK]
+    cdef double cr[CHUNK]
+    cdef double cfr[CHUNK]
+    cdef double cpf[CHUNK]
     cdef long long q, k, npairs = 0
     cdef int i, j, c, nc
     # local copies: the stores through acc could alias the structs' fields
@@ -811,11 +888,12 @@ cdef long long accel_slab_t(int s, const HalfArgs* H, const AccelArgs* A, Visc_t
             # lie beyond h, in no predictable order), then the pair terms unbranched
             nc = within_h(&R, A.x, H.nb, k, H.hoffs[q + 1], A.box, h2, cj, cd, cr2)
             k += CHUNK
+            pair_factors(nc, cr2, A.kp, A.fp, R.phase, cr, cfr, cpf, force)
             for c in range(nc):
                 j = cj[c]
                 d = &cd[3 * c]
-                r2 = cr2[c]
-                fr = pair_term(&R, j, A, r2, d, G, visc, force, &gpf)
+                fr = cfr[c]
+                pair_term(&R, j, A, cr[c], fr, cpf[c], d, G, visc, force, &gpf)
                 mj = A.m[j]
                 ax += mj * G[0]
                 ay += mj * G[1]
@@ -864,7 +942,9 @@ cdef long long accel_slab_t(int s, const HalfArgs* H, const AccelArgs* A, Visc_t
             d = dw
             r2 = row_r2(&R, A.x, j, A.box, d)
             if r2 < h2:
-                fr = pair_term(&R, j, A, r2, d, G, visc, force, &gpf)
+                pair_factors(1, &r2, A.kp, A.fp, R.phase, cr, cfr, cpf, force)
+                fr = cfr[0]
+                pair_term(&R, j, A, cr[0], fr, cpf[0], d, G, visc, force, &gpf)
                 mi = A.m[i]
                 acc[3 * j] -= mi * G[0]
                 acc[3 * j + 1] -= mi * G[1]
