@@ -458,6 +458,10 @@ cdef struct HalfArgs:
     const long long* wrap_k
     const long long* wrap_q
     Py_ssize_t nwrap
+    # the extent of all positions along each axis (set by `set_extent`; until then
+    # -inf, +inf, so that no row is taken as clear of the periodic images)
+    double xlo[3]
+    double xhi[3]
 
 
 cdef HalfArgs half_args(int[::1] query, long long[::1] hoffs, int[::1] hnb, int[::1] slab,
@@ -473,6 +477,10 @@ cdef HalfArgs half_args(int[::1] query, long long[::1] hoffs, int[::1] hnb, int[
     H.nwrap = wrap_k.shape[0]
     H.wrap_k = &wrap_k[0] if H.nwrap > 0 else NULL
     H.wrap_q = &wrap_q[0] if H.nwrap > 0 else NULL
+    cdef int a
+    for a in range(3):
+        H.xlo[a] = -INFINITY
+        H.xhi[a] = INFINITY
     if slab_rows[H.nslab] != query.shape[0] or hoffs.shape[0] != query.shape[0] + 1:
         raise ValueError("half list and slab rows do not match the query")
     if H.nslab > 1 and H.nslab % 2:
@@ -509,6 +517,7 @@ cdef inline void density_slab_t(int s, const HalfArgs* H, const double* x, const
     cdef double cr2[CHUNK]
     cdef long long q, k
     cdef int i, j, c, nc
+    cdef bint clear
     cdef RowC R
     # local copies: the stores to rho could alias the structs' fields
     cdef BoxC bx = box[0]
@@ -527,9 +536,13 @@ cdef inline void density_slab_t(int s, const HalfArgs* H, const double* x, const
         R.x[0] = x[3 * i]
         R.x[1] = x[3 * i + 1]
         R.x[2] = x[3 * i + 2]
+        clear = clear_of_images(R.x, H, &bx, kp.h)
         k = H.hoffs[q]
         while k < H.hoffs[q + 1]:
-            nc = within_h(&R, x, H.nb, k, H.hoffs[q + 1], &bx, h2, cj, cd, cr2)
+            if clear:
+                nc = within_h(&R, x, H.nb, k, H.hoffs[q + 1], &bx, h2, cj, cd, cr2, False)
+            else:
+                nc = within_h(&R, x, H.nb, k, H.hoffs[q + 1], &bx, h2, cj, cd, cr2, True)
             k += CHUNK
             for c in range(nc):
                 j = cj[c]
@@ -619,6 +632,7 @@ def summation_density_half(double[:, ::1] x, double[::1] m, signed char[::1] pha
     cdef int colour, t, ncol, i
     cdef bint do_phase = P.n_f != NULL
     with nogil:
+        set_extent(&H, xp, x.shape[0])
         for q in prange(nq, num_threads=n_threads, schedule="static"):
             i = H.query[q]
             rp[i] = 0.0
@@ -814,19 +828,58 @@ cdef enum:
     CHUNK = 64    # candidates screened at a time by `within_h`
 
 
+cdef void set_extent(HalfArgs* H, const double* x, Py_ssize_t n) noexcept nogil:
+    """H.xlo, H.xhi: the smallest and largest coordinate of all n positions."""
+    cdef Py_ssize_t i
+    cdef int a
+    for a in range(3):
+        H.xlo[a] = INFINITY
+        H.xhi[a] = -INFINITY
+    for i in range(n):
+        for a in range(3):
+            if x[3 * i + a] < H.xlo[a]:
+                H.xlo[a] = x[3 * i + a]
+            if x[3 * i + a] > H.xhi[a]:
+                H.xhi[a] = x[3 * i + a]
+
+
+cdef inline bint clear_of_images(const double* xi, const HalfArgs* H, const BoxC* box,
+                                 double h) noexcept nogil:
+    """True when no periodic image of any particle comes within h of x_i: every
+    stored position lies in [xlo, xhi], so an image (shifted by +-L) lies beyond
+    xlo + L or below xhi - L.  Then the raw difference x_i - x_j of a pair within h is
+    its minimum image, and a pair the raw difference puts beyond h is beyond h (the
+    minimum image is never longer): the row needs no minimum-image test.  Open axes
+    (L = inf) always pass."""
+    cdef int a
+    for a in range(3):
+        if not (xi[a] - h >= H.xhi[a] - box.L[a] and xi[a] + h <= H.xlo[a] + box.L[a]):
+            return False
+    return True
+
+
 cdef inline int within_h(const RowC* R, const double* x, const int* nb, long long k0,
                          long long k1, const BoxC* box, double h2, int* cj, double* cd,
-                         double* cr2) noexcept nogil:
+                         double* cr2, const bint images) noexcept nogil:
     """The candidates nb[k0 : min(k0 + CHUNK, k1)] closer than h to the row particle,
     in their order: their indices, separations x_i - x_j and squared distances;
     returns how many.  Every candidate is written, and the count only advances past
-    those within h, so the loop has no data-dependent branch."""
+    those within h, so the loop has no data-dependent branch.  `images` (a constant
+    at each call): take the minimum image; False where `clear_of_images` holds."""
     cdef long long k, kend = k0 + CHUNK if k0 + CHUNK < k1 else k1
     cdef int n = 0, j
     cdef double r2
+    cdef double* d
     for k in range(k0, kend):
         j = nb[k]
-        r2 = row_r2(R, x, j, box, &cd[3 * n])
+        if images:
+            r2 = row_r2(R, x, j, box, &cd[3 * n])
+        else:
+            d = &cd[3 * n]
+            d[0] = R.x[0] - x[3 * j]
+            d[1] = R.x[1] - x[3 * j + 1]
+            d[2] = R.x[2] - x[3 * j + 2]
+            r2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
         cj[n] = j
         cr2[n] = r2
         n += <int>(r2 < h2)
@@ -853,6 +906,7 @@ cdef long long accel_slab_t(int s, const HalfArgs* H, const AccelArgs* A, Visc_t
     cdef double cpf[CHUNK]
     cdef long long q, k, npairs = 0
     cdef int i, j, c, nc
+    cdef bint clear
     # local copies: the stores through acc could alias the structs' fields
     cdef AccelArgs L = A[0]
     cdef BoxC box = A.box[0]
@@ -870,6 +924,7 @@ cdef long long accel_slab_t(int s, const HalfArgs* H, const AccelArgs* A, Visc_t
     for q in range(H.srow[s], H.srow[s + 1]):
         i = H.query[q]
         load_row(&R, i, A)
+        clear = clear_of_images(R.x, H, A.box, A.kp.h)
         mi = A.m[i]
         ax = 0.0
         ay = 0.0
@@ -886,7 +941,12 @@ cdef long long accel_slab_t(int s, const HalfArgs* H, const AccelArgs* A, Visc_t
         while k < H.hoffs[q + 1]:
             # the candidates within h first, branch-free (a third of the stored pairs
             # lie beyond h, in no predictable order), then the pair terms unbranched
-            nc = within_h(&R, A.x, H.nb, k, H.hoffs[q + 1], A.box, h2, cj, cd, cr2)
+            if clear:
+                nc = within_h(&R, A.x, H.nb, k, H.hoffs[q + 1], A.box, h2, cj, cd, cr2,
+                              False)
+            else:
+                nc = within_h(&R, A.x, H.nb, k, H.hoffs[q + 1], A.box, h2, cj, cd, cr2,
+                              True)
             k += CHUNK
             pair_factors(nc, cr2, A.kp, A.fp, R.phase, cr, cfr, cpf, force)
             for c in range(nc):
@@ -1100,6 +1160,7 @@ def accelerations_half(double[:, ::1] x, double[:, ::1] vest, double[::1] rho,
     cdef double* dp = A.drho
     cdef double* bop = A.bout
     with nogil:
+        set_extent(&H, A.x, x.shape[0])
         for jj in prange(n, num_threads=n_threads, schedule="static"):
             irho[jj] = 1.0 / rho[jj]
             pr[jj] = p[jj] * irho[jj] * irho[jj]

@@ -105,15 +105,20 @@ def test_half_list_holds_each_fluid_pair_once(nz, solid):
         assert np.all(sl[ps.x[:, 2] < 0.5 * H] == 0)
 
 
-@pytest.mark.parametrize("nz,periodic,solid,n_slabs", [
-    (24, True, 0, None),   # many slabs, pairs across the periodic z boundary
-    (3, False, 0, 1),      # one slab (a free layer, open z)
-    (8, True, 0, 2),       # two slabs
-    (8, False, 4, None),   # walls below, open z
+@pytest.mark.parametrize("nz,periodic,solid,n_slabs,n_xy", [
+    (24, True, 0, None, 8),   # many slabs, pairs across the periodic z boundary
+    (3, False, 0, 1, 8),      # one slab (a free layer, open z)
+    (8, True, 0, 2, 8),       # two slabs
+    (8, False, 4, None, 8),   # walls below, open z
+    # wide enough that many rows are clear of every periodic image (the loops then
+    # skip the minimum-image test) beside rows next to the periodic faces
+    (16, True, 0, None, 16),
 ])
-def test_half_loops_equal_the_full_rows(nz, periodic, solid, n_slabs):
-    full = _column(nz, periodic_z=periodic, solid_layers=solid, half_list=False)
-    half = _column(nz, periodic_z=periodic, solid_layers=solid, half_list=True)
+def test_half_loops_equal_the_full_rows(nz, periodic, solid, n_slabs, n_xy):
+    full = _column(nz, n_xy=n_xy, periodic_z=periodic, solid_layers=solid,
+                   half_list=False)
+    half = _column(nz, n_xy=n_xy, periodic_z=periodic, solid_layers=solid,
+                   half_list=True)
     full.run(n_steps=3)
     half.run(n_steps=3)
     assert full.nlist.half is None and half.nlist.half is not None
