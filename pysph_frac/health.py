@@ -184,7 +184,8 @@ class HealthMonitor(Component):
         self.checked += 1
         ps = sim.particles
         idx = sim.moving_idx
-        vmax, _, rho_max, n_bad = (_core.state_extrema(ps.x, ps.v, ps.a, ps.rho, idx)
+        vmax, _, rho_max, n_bad = (_core.state_extrema(ps.x, ps.v, ps.a, ps.rho, idx,
+                                                         sim.n_threads)
                                    if len(idx) else (0.0, 0.0, -math.inf, 0))
         if self.nonfinite != "off":
             if n_bad or not math.isfinite(sim.dt):

@@ -91,7 +91,8 @@ class ModifiedVelocityVerlet(Integrator):
         """The three limits [s] at the current state."""
         ps, idx = sim.particles, sim.moving_idx
         if len(idx):
-            vmax, amax, _, _ = _core.state_extrema(ps.x, ps.v, ps.a, ps.rho, idx)
+            vmax, amax, _, _ = _core.state_extrema(ps.x, ps.v, ps.a, ps.rho, idx,
+                                                   sim.n_threads)
         else:
             vmax = amax = 0.0
         return self.limit_values(sim.h, sim.eos.c, sim.eos.rho0, sim.mu, vmax, amax)

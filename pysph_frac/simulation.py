@@ -432,8 +432,8 @@ class Simulation:
                                     self.domain.cbox, ps.rho, None, True, self.n_threads)
         if continuity and self._step_dt is not None:
             if self._rate_in_force_pass:   # the predictor; the pass gives the new rate
-                f = fl.query
-                ps.rho[f] += self._step_dt * ps.drho[f]
+                _core.continuity_predict(ps.rho, ps.drho, fl.query, self._step_dt,
+                                         self.n_threads)
             else:
                 self._continuity_step(self._step_dt)
         if self.eos.bulk_tension:
@@ -726,11 +726,9 @@ class Simulation:
         """``density_integration = "verlet"``: rho^{n+1} = rho~ + dt (R^{n+1} - R^n)/2
         (= rho^n + dt (R^n + R^{n+1})/2, plus whatever the wall's jumps added), and the
         new rate becomes the state's."""
-        ps, f = self.particles, self.nlist.fluid.query
-        new = self._drho_new[f]
-        end = new if self._rate_jump is None else new - self._rate_jump[f]
-        ps.rho[f] += 0.5 * dt * (end - ps.drho[f])
-        ps.drho[f] = new
+        ps = self.particles
+        _core.continuity_correct(ps.rho, ps.drho, self._drho_new, self._rate_jump,
+                                 self.nlist.fluid.query, dt, self.n_threads)
 
     # -- running ------------------------------------------------------------------
     def add_reporter(self, reporter: Any) -> None:

@@ -275,13 +275,16 @@ def test_timestep_limits_equal_reference(scene):
     assert lim["acoustic"] == pytest.approx(0.25 * scene.h / (3 * (2.5 + vmax)), rel=1e-14)
 
 
-def test_state_extrema_equal_numpy():
-    """The one-pass extrema behind the time step and the health checks."""
+@pytest.mark.parametrize("n_threads", [1, 2])
+@pytest.mark.parametrize("n", [200, 20])   # more and fewer particles than chunks
+def test_state_extrema_equal_numpy(n_threads, n):
+    """The one-pass extrema behind the time step and the health checks (exact: the
+    same on any thread count)."""
     rng = np.random.default_rng(5)
-    x, v, a = (rng.normal(size=(200, 3)) for _ in range(3))
-    rho = rng.uniform(900.0, 1100.0, 200)
-    idx = np.arange(0, 200, 3, dtype=np.int32)
-    vmax, amax, rmax, bad = _core.state_extrema(x, v, a, rho, idx)
+    x, v, a = (rng.normal(size=(n, 3)) for _ in range(3))
+    rho = rng.uniform(900.0, 1100.0, n)
+    idx = np.arange(0, n, 3, dtype=np.int32)
+    vmax, amax, rmax, bad = _core.state_extrema(x, v, a, rho, idx, n_threads)
     assert vmax == np.sqrt(np.max(np.einsum("ij,ij->i", v[idx], v[idx])))
     assert amax == np.sqrt(np.max(np.einsum("ij,ij->i", a[idx], a[idx])))
     assert rmax == rho[idx].max() and bad == 0
@@ -291,8 +294,9 @@ def test_state_extrema_equal_numpy():
     rho[idx[3]] = np.nan
     a[idx[4], 1] = np.nan
     a[1, 1] = np.nan                       # not in idx: ignored
-    vmax, amax, _, bad = _core.state_extrema(x, v, a, rho, idx)
+    vmax, amax, _, bad = _core.state_extrema(x, v, a, rho, idx, n_threads)
     assert np.isnan(vmax) and np.isnan(amax) and bad == 3
+    assert _core.state_extrema(x, v, a, rho, idx[:0], n_threads) == (0.0, 0.0, -np.inf, 0)
 
 
 def test_count_within_equals_numpy(scene):
