@@ -716,8 +716,9 @@ cdef void factors_wendland(int nc, const double* cr2, const KernelC* kp, const F
     cdef int c
     cdef double r, q, t, a, b, e, rr
     cdef double k20 = -20.0 * kp.alpha, kih = kp.inv_h
-    cdef double fih = fp.inv_h, s0 = 0.0, q0 = 0.0, rmin = 1e-12 * kp.h
-    if fkind != F_NONE:
+    cdef double fih = 0.0, s0 = 0.0, q0 = 0.0, rmin = 1e-12 * kp.h
+    if fkind != F_NONE:    # (without a force fp is a placeholder with only its kind set)
+        fih = fp.inv_h
         s0 = fp.s[pi][0]
         q0 = fp.q0[pi]
     if fkind == F_TSK2019:
