@@ -50,27 +50,9 @@ cdef struct KernelC:
 # The analytic forms are written branch-free with t = max(1 - q, 0): they vanish
 # exactly for r >= h, so the pair loops need no unpredictable `r < h` branch.
 
-cdef extern from *:
-    """
-    /* max(a, 0) without a branch: where a changes sign between the pairs of a row
-       (the cubic-spline shapes of the pairwise force), a branch is mispredicted
-       about half the time.  MAXSD returns its second operand unless the first is
-       greater, which is exactly (a > 0 ? a : 0), NaN and -0 included. */
-    #if defined(__SSE2__) || defined(_M_X64)
-      #include <emmintrin.h>
-      static inline double psf_pos(double a) {
-          return _mm_cvtsd_f64(_mm_max_sd(_mm_set_sd(a), _mm_setzero_pd()));
-      }
-    #else
-      static inline double psf_pos(double a) { return a > 0.0 ? a : 0.0; }
-    #endif
-    """
-    double psf_pos(double a) noexcept nogil
-
-
 cdef inline double pos(double a) noexcept nogil:
-    """max(a, 0), branch-free."""
-    return psf_pos(a)
+    """max(a, 0): a select, which gcc vectorises in the pair-factor loops."""
+    return a if a > 0.0 else 0.0
 
 
 cdef inline double kernel_w(const KernelC* k, double r) noexcept nogil:

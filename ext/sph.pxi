@@ -497,11 +497,6 @@ cdef struct PhaseOut:
     const double* rho_solid   # the densities the colour gradient divides by
 
 
-cdef inline double max0(double a) noexcept nogil:
-    # as `pos`, written as a select that gcc vectorises (maxpd or a compare and mask)
-    return a if a > 0.0 else 0.0
-
-
 cdef inline void density_slab_t(int s, const HalfArgs* H, const double* x, const double* m,
                                 const signed char* phase, const KernelC* kp,
                                 const BoxC* box, double w0, double* rho,
@@ -697,12 +692,14 @@ cdef inline void load_row(RowC* R, int i, const AccelArgs* A) noexcept nogil:
 
 
 cdef inline double row_r2(const RowC* R, const double* x, int j, const BoxC* box,
-                          double* d) noexcept nogil:
-    """`pair_r2` with the row particle's position from R."""
+                          double* d, const bint images) noexcept nogil:
+    """`pair_r2` with the row particle's position from R; `images` (a constant at each
+    call): take the minimum image (False where `clear_of_images` holds)."""
     d[0] = R.x[0] - x[3 * j]
     d[1] = R.x[1] - x[3 * j + 1]
     d[2] = R.x[2] - x[3 * j + 2]
-    min_image(box, d)
+    if images:
+        min_image(box, d)
     return d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
 
 
@@ -725,29 +722,29 @@ cdef void factors_wendland(int nc, const double* cr2, const KernelC* kp, const F
         for c in range(nc):
             r = sqrt(cr2[c])
             cr[c] = r
-            t = max0(1.0 - r * kih)
+            t = pos(1.0 - r * kih)
             cfr[c] = k20 * t * t * t * kih * kih
             q = r * fih
-            a = max0(0.5 - q)
-            b = max0(0.25 - q)
-            e = max0(1.0 - q)
+            a = pos(0.5 - q)
+            b = pos(0.25 - q)
+            e = pos(1.0 - q)
             rr = r if r > rmin else rmin
             cpf[c] = s0 * (136.0 * (a * a * a) - 512.0 * (b * b * b) - 2.0 * (e * e * e)) / rr
     elif fkind == F_SMOOTH:
         for c in range(nc):
             r = sqrt(cr2[c])
             cr[c] = r
-            t = max0(1.0 - r * kih)
+            t = pos(1.0 - r * kih)
             cfr[c] = k20 * t * t * t * kih * kih
             q = r * fih
-            e = max0(1.0 - q)
+            e = pos(1.0 - q)
             rr = r if r > rmin else rmin
             cpf[c] = s0 * (q * e * e * e * (q0 - q)) / rr
     else:
         for c in range(nc):
             r = sqrt(cr2[c])
             cr[c] = r
-            t = max0(1.0 - r * kih)
+            t = pos(1.0 - r * kih)
             cfr[c] = k20 * t * t * t * kih * kih
 
 
@@ -870,17 +867,9 @@ cdef inline int within_h(const RowC* R, const double* x, const int* nb, long lon
     cdef long long k, kend = k0 + CHUNK if k0 + CHUNK < k1 else k1
     cdef int n = 0, j
     cdef double r2
-    cdef double* d
     for k in range(k0, kend):
         j = nb[k]
-        if images:
-            r2 = row_r2(R, x, j, box, &cd[3 * n])
-        else:
-            d = &cd[3 * n]
-            d[0] = R.x[0] - x[3 * j]
-            d[1] = R.x[1] - x[3 * j + 1]
-            d[2] = R.x[2] - x[3 * j + 2]
-            r2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
+        r2 = row_r2(R, x, j, box, &cd[3 * n], images)
         cj[n] = j
         cr2[n] = r2
         n += <int>(r2 < h2)
@@ -1001,7 +990,7 @@ cdef long long accel_slab_t(int s, const HalfArgs* H, const AccelArgs* A, Visc_t
             j = H.nb[H.wrap_k[q]]
             load_row(&R, i, A)
             d = dw
-            r2 = row_r2(&R, A.x, j, A.box, d)
+            r2 = row_r2(&R, A.x, j, A.box, d, True)
             if r2 < h2:
                 pair_factors(1, &r2, A.kp, A.fp, R.phase, cr, cfr, cpf, force)
                 fr = cfr[0]
