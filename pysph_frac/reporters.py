@@ -1,8 +1,11 @@
 """Reporters: output and monitoring hooks called by Simulation.run.
 
 Protocol (all optional except ``after_step``): ``start(sim, t_end, stop_step)``,
-``after_step(sim)``, ``finish(sim)``, and ``state()``/``restore(dict)`` so a
-restarted run continues the output schedule exactly.
+``after_step(sim)``, ``finish(sim)``, ``state()``/``restore(dict)`` so a
+restarted run continues the output schedule exactly, and ``sync()``, called before
+each checkpoint is written: a reporter that rewrites a record every few steps
+without fsync (atomic, but not durable against a power cut) makes it durable there,
+so that what a checkpoint refers to is on disk with it.
 """
 
 from __future__ import annotations
@@ -26,7 +29,7 @@ from .analysis.front import (
     front_depths,
     load_front_csv,
 )
-from .io.atomic import atomic_write, write_json_atomic
+from .io.atomic import atomic_write, sync_file, write_json_atomic
 from .io.checkpoint import checkpoint_name, save_checkpoint
 from .io.vtu import PVDCollection, write_vtu
 from .particles import FLUID as _FLUID
@@ -152,6 +155,10 @@ class CheckpointReporter(Reporter):
                       "good checkpoint is kept)", sim.step)
             return None
         self._schedule_after(sim.time)  # the checkpoint stores the schedule after it
+        for r in sim.reporters:   # the records the checkpoint refers to, made durable
+            sync = getattr(r, "sync", None)
+            if sync is not None:
+                sync()
         st = sim.get_state()
         st["scene_toml"] = self.scene_toml
         path = self.out_dir / checkpoint_name(sim.step)
@@ -428,8 +435,17 @@ class FrontTracker(Reporter):
         self.rows.append([float(sim.time), *map(float, self.depths(sim))])
         self._write()
 
+    def sync(self) -> None:
+        """fsync the record: it is rewritten at every sample without one (an fsync of
+        the file and its folder per sample is a noticeable share of a low-flux
+        fracture run, docs/performance.md)."""
+        sync_file(self.path)
+
+    def finish(self, sim: Any) -> None:
+        self.sync()
+
     def _write(self) -> None:
-        with atomic_write(self.path, "w") as f:
+        with atomic_write(self.path, "w", durable=False) as f:
             w = csv.writer(f, lineterminator="\n")
             w.writerow(self.columns)
             for r in self.rows:

@@ -678,18 +678,29 @@ class Simulation:
         # the wall has not moved (a bounce-back moves a few)
         reuse = extrapolate and self._solid_w_valid
         jumps = self.density == "continuity" and len(sl.query) > 0
-        x_before = ps.x.copy() if (reuse or jumps) else None
         rate_jumps = jumps and self._rate_in_force_pass and self._step_dt is not None
-        vest_before = ps.vest.copy() if rate_jumps else None
+        # the fluid's positions (and velocities) before the wall: solids never move, so
+        # only the fluid is compared (a dry fracture's solids cost nothing per step)
+        fq = self.nlist.fluid.query
+        n_before = len(ps)
+        x_before = ps.x[fq] if (reuse or jumps) else None
+        vest_before = ps.vest[fq] if rate_jumps else None
         self._rate_jump = None
         self.wall.apply(self)
         # which particles the wall moved (one comparison, for both uses below)
-        moved = (np.any(ps.x != x_before, axis=1)
-                 if x_before is not None and ps.x.shape == x_before.shape else None)
-        if jumps and moved is not None:
-            self._continuity_jumps(x_before, moved)
-            if rate_jumps:
-                self._continuity_rate_jumps(x_before, vest_before, moved)
+        moved = None
+        if x_before is not None and len(ps) == n_before:
+            moved_f = (ps.x[fq] != x_before).any(axis=1)
+            moved = np.zeros(n_before, dtype=bool)
+            moved[fq] = moved_f
+            if jumps and moved_f.any():
+                x_old = ps.x.copy()
+                x_old[fq] = x_before
+                self._continuity_jumps(x_old, moved)
+                if rate_jumps:
+                    vest_old = ps.vest.copy()
+                    vest_old[fq] = vest_before
+                    self._continuity_rate_jumps(x_old, vest_old, moved)
         if extrapolate:
             if reuse and moved is not None:
                 _core.wall_velocity(ps.x, ps.vest, ps.v, sl.query, sl.offsets, sl.nbrs,

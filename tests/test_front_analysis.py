@@ -427,3 +427,55 @@ def test_plots_write_png(tmp_path):
     for p in paths:
         assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert not list(tmp_path.glob(".*.tmp"))
+
+
+def test_front_record_is_made_durable_at_each_checkpoint(tmp_path, monkeypatch):
+    """The front record is rewritten at every sample without an fsync; every checkpoint
+    (and the run's end) fsyncs it first, so the rows a checkpoint counts are on disk."""
+    from pathlib import Path
+
+    import pysph_frac.io.atomic as atomic
+    import pysph_frac.reporters as reporters
+    from pysph_frac.bench import build_case
+    from pysph_frac.reporters import CheckpointReporter
+
+    events = []
+    inside = []       # fsyncs are expected only inside sync_file and save_checkpoint
+    sims = []
+    real_fsync, real_sync, real_save = atomic.os.fsync, reporters.sync_file, \
+        reporters.save_checkpoint
+
+    def fsync(fd):   # (front.json, written once at the start, is durable)
+        if not inside and sims and sims[0].step > 0:
+            events.append("stray fsync")
+        return real_fsync(fd)
+
+    def sync(p):
+        events.append(("sync", Path(p).name, len(load_front_csv(p)[0])))
+        inside.append(1)
+        try:
+            return real_sync(p)
+        finally:
+            inside.pop()
+
+    def save(p, st):
+        events.append(("checkpoint", st["attrs"]["FrontTracker.rows"]))
+        inside.append(1)
+        try:
+            return real_save(p, st)
+        finally:
+            inside.pop()
+
+    monkeypatch.setattr(atomic.os, "fsync", fsync)
+    monkeypatch.setattr(reporters, "sync_file", sync)
+    monkeypatch.setattr(reporters, "save_checkpoint", save)
+    sim = build_case(8, pf=False)
+    sims.append(sim)
+    tr = FrontTracker(tmp_path, every_steps=1, n_sections=2, width=sim.domain.hi[0],
+                      z_inlet=sim.domain.hi[2])
+    sim.add_reporter(tr)
+    sim.add_reporter(CheckpointReporter(tmp_path, every_steps=3, keep=5, at_finish=False))
+    sim.run(n_steps=4)
+    # 5 samples (steps 0-4) written without an fsync; the checkpoint at step 3 synced
+    # the record of its 4 rows just before it was saved, the run's end all 5
+    assert events == [("sync", "front.csv", 4), ("checkpoint", 4), ("sync", "front.csv", 5)]

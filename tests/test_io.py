@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from pysph_frac.io import atomic
-from pysph_frac.io.atomic import atomic_path, atomic_write, write_json_atomic
+from pysph_frac.io.atomic import atomic_path, atomic_write, sync_file, write_json_atomic
 from pysph_frac.io.checkpoint import (
     checkpoint_name,
     latest_checkpoint,
@@ -65,6 +65,30 @@ def test_atomic_write_replaces_and_leaves_no_temp(tmp_path: Path) -> None:
         f.write("two")
     assert target.read_text() == "two"
     assert _tmp_files(tmp_path) == []
+
+
+def test_atomic_write_durable_false_skips_fsync_and_sync_file_makes_it_durable(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """durable=False: the same atomic replacement without an fsync (a record rewritten
+    every few steps); sync_file then fsyncs the file and its folder."""
+    import pysph_frac.io.atomic as atomic
+
+    calls: list[int] = []
+    real = os.fsync
+    monkeypatch.setattr(atomic.os, "fsync", lambda fd: (calls.append(fd), real(fd))[1])
+    target = tmp_path / "rec.csv"
+    with atomic_write(target, durable=False) as f:
+        f.write("a\n")
+    write_json_atomic(tmp_path / "rec.json", {"x": 1}, durable=False)
+    assert calls == []
+    assert target.read_text() == "a\n" and _tmp_files(tmp_path) == []
+    sync_file(target)
+    assert len(calls) == 2            # the file, then its folder
+    sync_file(tmp_path / "missing")   # nothing to make durable
+    assert len(calls) == 2
+    with atomic_write(target) as f:   # the default stays durable
+        f.write("b\n")
+    assert len(calls) == 4
 
 
 def test_atomic_write_exception_keeps_old_file(tmp_path: Path) -> None:

@@ -22,7 +22,7 @@ from typing import IO, Any
 
 import numpy as np
 
-__all__ = ["atomic_path", "atomic_write", "temp_path_for", "write_json_atomic"]
+__all__ = ["atomic_path", "atomic_write", "sync_file", "temp_path_for", "write_json_atomic"]
 
 
 def temp_path_for(path: str | os.PathLike[str]) -> Path:
@@ -75,7 +75,8 @@ def _unlink_quietly(path: Path) -> None:
 
 @contextmanager
 def atomic_write(
-    path: str | os.PathLike[str], mode: str = "w", encoding: str | None = "utf-8"
+    path: str | os.PathLike[str], mode: str = "w", encoding: str | None = "utf-8",
+    durable: bool = True,
 ) -> Iterator[IO[Any]]:
     """Open a temporary file that replaces `path` only if the block completes.
 
@@ -89,6 +90,11 @@ def atomic_write(
     encoding : str or None, default "utf-8"
         Text encoding (ignored in binary mode). Fixed by default so files do not depend on
         the locale of the machine that wrote them.
+    durable : bool, default True
+        fsync the file and its directory, so that the new content survives a power cut
+        or an OS crash.  False: atomic only against a crash of the process (a reader
+        still never sees a torn file), for records rewritten every few steps whose
+        durability comes from elsewhere (:func:`sync_file` at each checkpoint).
 
     Yields
     ------
@@ -97,7 +103,7 @@ def atomic_write(
 
     Notes
     -----
-    On normal exit the data are flushed and fsync'ed, then moved over `path` with
+    On normal exit the data are flushed (and fsync'ed if `durable`), then moved over `path` with
     :func:`os.replace`. If the block (or the replace) raises, the temporary file is removed,
     any existing `path` is left untouched, and the exception propagates.
     """
@@ -110,7 +116,8 @@ def atomic_write(
         with open(tmp, mode, encoding=text_encoding) as f:
             yield f
             f.flush()
-            os.fsync(f.fileno())
+            if durable:
+                os.fsync(f.fileno())
         os.replace(tmp, target)
     except OSError as exc:
         _unlink_quietly(tmp)
@@ -120,7 +127,18 @@ def atomic_write(
     except BaseException:
         _unlink_quietly(tmp)
         raise
-    _fsync_dir(target.parent)
+    if durable:
+        _fsync_dir(target.parent)
+
+
+def sync_file(path: str | os.PathLike[str]) -> None:
+    """Make a file written with ``atomic_write(..., durable=False)`` durable: fsync it
+    and its directory (nothing when it does not exist)."""
+    p = Path(path)
+    if not p.exists():
+        return
+    _fsync_file(p)
+    _fsync_dir(p.parent)
 
 
 @contextmanager
@@ -192,7 +210,7 @@ def _strict(obj: Any) -> Any:
     return obj
 
 
-def write_json_atomic(path: str | os.PathLike[str], obj: Any) -> None:
+def write_json_atomic(path: str | os.PathLike[str], obj: Any, durable: bool = True) -> None:
     """Write `obj` as JSON, atomically.
 
     Parameters
@@ -202,12 +220,14 @@ def write_json_atomic(path: str | os.PathLike[str], obj: Any) -> None:
     obj : Any
         JSON-compatible data. NumPy scalars and arrays (and paths) are converted to
         Python numbers, lists and strings; NaN and infinities to null (strict JSON).
+    durable : bool, default True
+        As in :func:`atomic_write`.
 
     Notes
     -----
     ``indent=2`` and sorted keys keep the files diff-friendly and reproducible.
     """
-    with atomic_write(path, "w") as f:
+    with atomic_write(path, "w", durable=durable) as f:
         json.dump(_strict(obj), f, indent=2, sort_keys=True, default=_json_default,
                   allow_nan=False)
         f.write("\n")
