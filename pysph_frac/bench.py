@@ -102,8 +102,8 @@ def shear_wave_decay(nz: int, threads: int = 1, nu: float = 1e-4, c: float = 0.2
     """Viscous decay of v_x = U sin(k z) in a periodic box, L = nz dx, over 1/(nu k^2).
 
     Returns the measured and analytic decay rates [1/s], particle and step counts
-    and the wall time [s] (used by tests/test_viscous_decay.py and
-    benchmarks/accuracy_cost.py).
+    and the wall time [s] (used by tests/test_viscous_decay.py; the accuracy study's
+    version, with its numerical knobs, is :func:`pysph_frac.accuracy.shear_wave`).
     """
     nx = 8
     L = nz * dx

@@ -21,7 +21,7 @@ from typing import Any
 from . import registry
 from .health import HealthStop
 from .params import ParameterError
-from .simulation import DENSITY_MODELS, DIFFUSION_FORMS
+from .simulation import DENSITY_MODELS, DIFFUSION_FORMS, resolve_threads
 
 log = logging.getLogger("pysph_frac.cli")
 
@@ -39,7 +39,8 @@ def _parser() -> argparse.ArgumentParser:
         description="Pairwise-force SPH (PF-SPH) for water in rock fractures.",
         epilog="Exit codes: 0 ok, 1 failure, 2 bad input, 130 interrupted.",
     )
-    sub = p.add_subparsers(dest="command", metavar="{run,check,sweep,calibrate,bench}")
+    sub = p.add_subparsers(dest="command",
+                           metavar="{run,check,sweep,calibrate,accuracy,bench}")
     sub.required = True
 
     r = sub.add_parser("run", help="run a scene (default: the built-in droplet scene)",
@@ -72,6 +73,11 @@ def _parser() -> argparse.ArgumentParser:
                        description="Validate a scene without running or writing anything.")
     c.add_argument("scene", nargs="?", metavar="SCENE.toml",
                    help="scene file (default: the built-in default scene)")
+    c.add_argument("--no-estimate", action="store_true", dest="no_estimate",
+                   help="skip the probe (a few seconds of steps, nothing written) that "
+                        "estimates the wall time and each part's share of it")
+    c.add_argument("--threads", type=int, metavar="N",
+                   help="OpenMP threads of the estimate (default: [run] threads)")
     c.add_argument("--log-level", default="WARNING", type=str.upper, choices=_LEVELS,
                    metavar="LEVEL", help="DEBUG, INFO, WARNING (default) or ERROR")
 
@@ -147,6 +153,22 @@ def _parser() -> argparse.ArgumentParser:
     k.add_argument("--log-level", default="WARNING", type=str.upper, choices=_LEVELS,
                    metavar="LEVEL", help="DEBUG, INFO, WARNING (default) or ERROR")
 
+    a = sub.add_parser("accuracy", help="what accuracy costs: benchmarks with known answers "
+                       "at varied resolution, N, c, kernel and time step",
+                       description="Run the error-against-cost study (pysph_frac.accuracy, "
+                       "docs/accuracy.md): shear-wave decay, Poiseuille flux between walls "
+                       "and a hydrostatic column, each at its base settings and with one "
+                       "knob changed at a time; writes results.csv, results.md, fits.json "
+                       "and two figures. Resumable: rerun the same command.")
+    a.add_argument("--quick", action="store_true",
+                   help="the quick tier (a few minutes on 2 cores; default: the full tier)")
+    a.add_argument("--out", metavar="DIR", default=None,
+                   help="study folder (default: runs/accuracy_quick or runs/accuracy)")
+    a.add_argument("--threads", type=int, default=None, metavar="N",
+                   help="OpenMP threads per case (default: OMP_NUM_THREADS or all)")
+    a.add_argument("--log-level", default="WARNING", type=str.upper, choices=_LEVELS,
+                   metavar="LEVEL", help="of the runs: DEBUG, INFO, WARNING (default) or ERROR")
+
     sub.add_parser("bench", help="benchmarks (pysph_frac.bench); arguments are passed on",
                    add_help=False)
     return p
@@ -170,10 +192,31 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _sweep(args)
         if args.command == "calibrate":
             return _calibrate(args)
+        if args.command == "accuracy":
+            return _accuracy(args)
         return _run(args)
     except KeyboardInterrupt:
         _err("interrupted")
         return EXIT_INTERRUPT
+
+
+# -- accuracy -----------------------------------------------------------------------------------
+def _accuracy(args: argparse.Namespace) -> int:
+    from .accuracy import run_study
+
+    tier = "quick" if args.quick else "full"
+    out = Path(args.out) if args.out else Path("runs") / (
+        "accuracy_quick" if args.quick else "accuracy")
+    try:
+        threads = resolve_threads(args.threads)
+    except ParameterError as exc:
+        _err(str(exc))
+        return EXIT_INPUT
+    with _logging(args.log_level):
+        print(f"accuracy study ({tier} tier) in {out}, {threads} thread(s) per case")
+        run_study(out, tier, threads, progress=print)
+    print(f"results: {out / 'results.md'}")
+    return EXIT_OK
 
 
 # -- helpers ------------------------------------------------------------------------------------
@@ -280,6 +323,21 @@ def _check(args: argparse.Namespace) -> int:
             _err(f"{scene.source}: run.t_end / run.steps: about {min(n_est):.3g} steps, "
                  f"beyond health.max_steps = {limit:g}; `run` refuses it unless --force")
             return EXIT_INPUT
+        if not args.no_estimate:
+            from .estimate import probe
+
+            try:
+                threads = None if args.threads is None else resolve_threads(args.threads)
+            except ParameterError as exc:
+                _err(str(exc))
+                return EXIT_INPUT
+            est = probe(scene, threads)
+            for line in est.lines():
+                print(f"  {line}")
+        from .accuracy.expected import expected_lines
+
+        for line in expected_lines(scene):
+            print(f"  {line}")
     return EXIT_OK
 
 

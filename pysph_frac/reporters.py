@@ -237,6 +237,9 @@ def summary(sim: Any, extra: dict[str, Any] | None = None) -> dict[str, Any]:
     health = getattr(sim, "health", None)
     if health is not None:
         out["health"] = health.summary()
+    est = getattr(sim, "cost_estimate", None)
+    if est is not None:     # the wall time predicted from the first steps, and the actual
+        out["estimate"] = est
     if extra:
         out.update(extra)
     return out

@@ -125,7 +125,14 @@ def test_check_default_scene(capsys: pytest.CaptureFixture[str], tmp_path: Path,
     assert "scene 'default_fracture'" in out and "dt at t = 0" in out
     assert "Q_crit = K_s cos(phi) b d = 6.056e-05 m^3/s" in out  # 2.523 m/s x 2 mm x 1.2 cm
     assert "unstable (Q < Q_crit)" in out
+    # the probe's estimate, and each part's share of a step (which sum to 100 %)
+    assert "estimated wall time:" in out and "cost share: pair loops: momentum" in out
+    shares = [float(line.rsplit(" ", 2)[-2]) for line in out.splitlines()
+              if "cost share:" in line]
+    assert abs(sum(shares) - 100) <= 0.5 * len(shares)    # each rounded to 1 %
     assert list(tmp_path.iterdir()) == []  # check writes nothing
+    rc, out, err = run_cli(capsys, "check", "--no-estimate")
+    assert rc == 0 and "estimated wall time" not in out
 
 
 def test_run_logs_critical_flux_before_the_first_step(capsys: pytest.CaptureFixture[str],

@@ -266,7 +266,7 @@ def test_build_writes_resolved_and_reporters(tmp_path: Path) -> None:
                                      "hi": [1e-3, 1e-3, -1.0e-3], "velocity": [1e-3, 0, 0]}]))
     sim, reps = s.build(tmp_path / "o", threads=1, progress=False)
     assert [type(r).__name__ for r in reps] == ["VTKReporter", "CheckpointReporter",
-                                                 "SummaryReporter"]
+                                                 "CostReporter", "SummaryReporter"]
     assert sim.reporters == reps and sim.n_threads == 1
     text = (tmp_path / "o" / "scene_resolved.toml").read_text()
     assert text == s.with_overrides({"output.dir": str(tmp_path / "o"),

@@ -27,6 +27,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ..domain import Domain
+from ..estimate import CostReporter
 from ..health import HealthMonitor
 from ..io.atomic import atomic_write
 from ..params import ParameterError, suggest
@@ -274,6 +275,9 @@ class Scene:
         ck = CheckpointReporter(out, every_time=o["checkpoint_every"] or None,
                                 keep=o["keep_checkpoints"], scene_toml=text)
         reps.append(ck)
+        # the wall-time estimate from the run's first steps (before the summary, whose
+        # finish writes it beside the actual time)
+        reps.append(CostReporter(self.t_end, self.steps, self.fracture))
         reps.append(SummaryReporter(out, extra={"scene_name": self.name,
                                                 "scene_source": self.source}))
         if self.fracture is not None and "analysis" in self.config:
