@@ -99,34 +99,21 @@ def run_case(n: int, threads: int, steps: int, pf: bool = True,
 
 def shear_wave_decay(nz: int, threads: int = 1, nu: float = 1e-4, c: float = 0.2,
                      U: float = 1e-3, dx: float = 2e-4, kernel_cls: type = WendlandC2) -> dict:
-    """Viscous decay of v_x = U sin(k z) in a periodic box, L = nz dx, over 1/(nu k^2).
+    """Viscous decay of v_x = U sin(k z) in a periodic box, L = nz dx, over 1/(nu k^2):
+    :func:`pysph_frac.accuracy.shear_wave` (dx = 2e-4 m only; nu [m^2/s], c and U
+    [m/s]).  Returns the measured and analytic decay rates [1/s], particle and step
+    counts and the wall time [s]."""
+    from .accuracy.cases import DX, KERNELS, shear_wave
 
-    Returns the measured and analytic decay rates [1/s], particle and step counts
-    and the wall time [s] (used by tests/test_viscous_decay.py; the accuracy study's
-    version, with its numerical knobs, is :func:`pysph_frac.accuracy.shear_wave`).
-    """
-    nx = 8
-    L = nz * dx
-    gx, gz = (np.arange(nx) + 0.5) * dx, (np.arange(nz) + 0.5) * dx
-    x = np.stack(np.meshgrid(gx, gx, gz, indexing="ij"), -1).reshape(-1, 3)
-    ps = ParticleSet.from_arrays(x, 1000.0 * dx**3)
-    k = 2 * np.pi / L
-    ps.v[:, 0] = U * np.sin(k * x[:, 2])
-    sim = Simulation(ps, Domain([0, 0, 0], [nx * dx, nx * dx, L], [True] * 3),
-                     kernel_cls(h=support_from_n(dx)), Tait(c=c), mu=1000.0 * nu,
-                     n_threads=threads)
-    sim.attach()
-    analytic = nu * k * k
-    ts, amps = [], []
-    t0 = time.perf_counter()
-    while sim.time < 1.0 / analytic:
-        sim.run(n_steps=5)
-        ts.append(sim.time)
-        amps.append(2 * np.mean(sim.particles.v[:, 0] * np.sin(k * sim.particles.x[:, 2])))
-    rate = -np.polyfit(ts, np.log(amps), 1)[0]
-    return {"n": nz, "particles": len(x), "steps": sim.step, "rate": float(rate),
-            "analytic": float(analytic), "wall_s": time.perf_counter() - t0,
-            "particle_steps": len(x) * sim.step}
+    if dx != DX:
+        raise ValueError(f"shear_wave_decay: dx must be {DX} m, got {dx}")
+    name = {cls: n for n, cls in KERNELS.items()}.get(kernel_cls)
+    if name is None:
+        raise ValueError(f"shear_wave_decay: kernel_cls must be one of {sorted(KERNELS)}")
+    r = shear_wave(res=nz, c=c, kernel=name, threads=threads, nu=nu, U=U)
+    return {"n": nz, "particles": r["particles"], "steps": r["steps"], "rate": r["rate_1_s"],
+            "analytic": r["analytic_1_s"], "wall_s": r["wall_s"],
+            "particle_steps": r["particle_steps"]}
 
 
 def main(argv: list[str] | None = None) -> int:
