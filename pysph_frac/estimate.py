@@ -8,10 +8,11 @@ A step costs a + b n_f with n_f fluid particles: b from the time in the loops ov
 the fluid's rows and the wet walls' rows (pair loops, the active solids' density, the
 no-slip extrapolation) and in the list builds, per fluid particle, as if they grew
 with the fluid alone (solids far from any fluid cost nothing); a is the rest of a
-step (the EOS and the integration, sources, Python).  Those loops also do some work
-per call for every particle (per-particle arrays, the binning of the dry walls), so
-a probe with little fluid next to large dry walls over-estimates b (docs/accuracy.md:
-a low-flux sweep case, 1.7 x).  The run's wall time is then
+step (the EOS and the integration, sources, Python).  The list builds are only
+partly the fluid's (its rows, the builds its motion causes); the builds an inlet's
+insertions force and their binning of all particles are not, so a probe with little
+fluid next to large dry walls over-estimates b (docs/accuracy.md: a low-flux sweep
+case, 1.7 x).  The run's wall time is then
 
     T = (the probe's steps, as timed) + (steps left) x (a + b x their mean fluid count),
 
