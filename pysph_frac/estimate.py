@@ -6,13 +6,10 @@ part of the step timed where it runs, as ``pysph-frac bench --effects`` does.
 
 A step costs a + b n_f with n_f fluid particles: b from the time in the loops over
 the fluid's rows and the wet walls' rows (pair loops, the active solids' density, the
-no-slip extrapolation) and in the list builds, per fluid particle, as if they grew
-with the fluid alone (solids far from any fluid cost nothing); a is the rest of a
-step (the EOS and the integration, sources, Python).  The list builds are only
-partly the fluid's (its rows, the builds its motion causes); the builds an inlet's
-insertions force and their binning of all particles are not, so a probe with little
-fluid next to large dry walls over-estimates b (docs/accuracy.md: a low-flux sweep
-case, 1.7 x).  The run's wall time is then
+no-slip extrapolation) and in the list builds the fluid's motion asks for, per fluid
+particle (solids far from any fluid cost nothing); a is the rest of a step: the
+builds an inlet's insertions force (at its rate, whatever the fluid), the EOS and the
+integration, sources, Python.  The run's wall time is then
 
     T = (the probe's steps, as timed) + (steps left) x (a + b x their mean fluid count),
 
@@ -65,7 +62,14 @@ class _CoreTimer:
         for n, fn in self._saved.items():
             setattr(_core, n, self._wrap(_CORE_PARTS[n], fn))
         self._nlist, self._build = nlist, nlist.build
-        nlist.build = self._wrap("list builds", self._build)
+        due = self._wrap("list builds", self._build)
+        forced = self._wrap("list builds forced by insertions", self._build)
+
+        def build(*a: Any, **k: Any) -> Any:
+            # after an insertion or a removal the lists are invalid: that build comes at
+            # the inlet's rate, not with the fluid's motion
+            return (due if nlist.valid else forced)(*a, **k)
+        nlist.build = build
 
     def _wrap(self, label: str, fn: Any) -> Any:
         def timed(*a: Any, **k: Any) -> Any:
@@ -85,10 +89,10 @@ class _CoreTimer:
             self._nlist = None
 
     def proportional(self) -> float:
-        """The time [s] of the loops over the fluid's rows and the wet walls' rows,
-        which grow with the fluid."""
+        """The time [s] of the loops over the fluid's rows and the wet walls' rows and
+        of the list builds the motion asks for, which grow with the fluid."""
         return sum(v for k, v in self.s.items()
-                   if k.startswith(("pair loops", "walls", "list builds")))
+                   if k.startswith(("pair loops", "walls")) or k == "list builds")
 
 
 @dataclass
