@@ -40,32 +40,17 @@ from typing import Any
 import numpy as np
 
 from . import _core
+from .estimate import CORE_PARTS, PartTimer
 
 
-class _Timer:
-    """Accumulates the wall time of wrapped callables by label."""
-
-    def __init__(self) -> None:
-        self.s: dict[str, float] = defaultdict(float)
-
-    def wrap(self, label: str, fn):
-        def timed(*a, **k):
-            t = time.perf_counter()
-            try:
-                return fn(*a, **k)
-            finally:
-                self.s[label] += time.perf_counter() - t
-        return timed
-
-
-def _patch(obj: Any, name: str, label: str, timer: _Timer) -> None:
+def _patch(obj: Any, name: str, label: str, timer: PartTimer) -> None:
     """Time obj.name (an instance attribute shadows the method: this run only)."""
     object.__setattr__(obj, name, timer.wrap(label, getattr(obj, name)))
 
 
 def window_costs(scene, threads: int, start: float, window: float) -> dict:
     """Direct attribution of one window's time per step (see the module docstring)."""
-    timer = _Timer()
+    timer = PartTimer()
     with tempfile.TemporaryDirectory() as tmp:
         sim, _ = scene.build(out_dir=tmp, threads=threads, progress=False)
         sim.run(t_end=start)
@@ -92,16 +77,7 @@ def window_costs(scene, threads: int, start: float, window: float) -> dict:
                 timer.s["list builds"] += time.perf_counter() - t
         nl.build = counted_build
         # the compiled wall loops, through the module the Simulation calls them from
-        core_fns = {"wall_velocity": "walls: no-slip extrapolation",
-                    "summation_density": "walls: active solids' density",
-                    "summation_density_half": "pair loops: density",
-                    "accelerations_half": "pair loops: momentum",
-                    "accelerations": "pair loops: momentum",
-                    "continuity_rate": "pair loops: continuity density",
-                    "continuity_rate_half": "pair loops: continuity density",
-                    "body_acceleration": "pair loops: balanced diffusion's body forces",
-                    "body_acceleration_half": "pair loops: balanced diffusion's body forces",
-                    "tensile_correction": "eos: tensile-instability control"}
+        core_fns = {**CORE_PARTS, "tensile_correction": "eos: tensile-instability control"}
         saved = {n: getattr(_core, n) for n in core_fns}
         for n, label in core_fns.items():
             setattr(_core, n, timer.wrap(label, saved[n]))

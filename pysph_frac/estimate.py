@@ -30,6 +30,7 @@ from __future__ import annotations
 import logging
 import math
 import time
+from collections import defaultdict
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -39,46 +40,53 @@ from . import _core
 
 log = logging.getLogger(__name__)
 
-#: the compiled loops timed in a probe, and the part of the step each belongs to
-_CORE_PARTS = {"wall_velocity": "walls: no-slip extrapolation",
-               "summation_density": "walls: active solids' density",
-               "summation_density_half": "pair loops: density",
-               "summation_density_full": "pair loops: density",
-               "accelerations_half": "pair loops: momentum",
-               "accelerations": "pair loops: momentum",
-               "continuity_rate": "pair loops: continuity density",
-               "continuity_rate_half": "pair loops: continuity density",
-               "body_acceleration": "pair loops: balanced diffusion's body forces",
-               "body_acceleration_half": "pair loops: balanced diffusion's body forces"}
+#: the compiled loops of a step timed where they run (here and in ``pysph-frac bench
+#: --effects``), and the part of the step each belongs to
+CORE_PARTS = {"wall_velocity": "walls: no-slip extrapolation",
+              "summation_density": "walls: active solids' density",
+              "summation_density_half": "pair loops: density",
+              "accelerations_half": "pair loops: momentum",
+              "accelerations": "pair loops: momentum",
+              "continuity_rate": "pair loops: continuity density",
+              "continuity_rate_half": "pair loops: continuity density",
+              "body_acceleration": "pair loops: balanced diffusion's body forces",
+              "body_acceleration_half": "pair loops: balanced diffusion's body forces"}
 
 
-class _CoreTimer:
-    """Times the compiled loops of `_CORE_PARTS` (patched into the module the
+class PartTimer:
+    """Accumulates the wall time [s] of wrapped callables by label (``s``)."""
+
+    def __init__(self) -> None:
+        self.s: dict[str, float] = defaultdict(float)
+
+    def wrap(self, label: str, fn: Any) -> Any:
+        def timed(*a: Any, **k: Any) -> Any:
+            t = time.perf_counter()
+            try:
+                return fn(*a, **k)
+            finally:
+                self.s[label] += time.perf_counter() - t
+        return timed
+
+
+class _CoreTimer(PartTimer):
+    """Times the compiled loops of `CORE_PARTS` (patched into the module the
     Simulation calls them from) and the list builds of `nlist` until `stop()`."""
 
     def __init__(self, nlist: Any) -> None:
-        self.s: dict[str, float] = {}
-        self._saved = {n: getattr(_core, n) for n in _CORE_PARTS if hasattr(_core, n)}
+        super().__init__()
+        self._saved = {n: getattr(_core, n) for n in CORE_PARTS}
         for n, fn in self._saved.items():
-            setattr(_core, n, self._wrap(_CORE_PARTS[n], fn))
+            setattr(_core, n, self.wrap(CORE_PARTS[n], fn))
         self._nlist, self._build = nlist, nlist.build
-        due = self._wrap("list builds", self._build)
-        forced = self._wrap("list builds forced by insertions", self._build)
+        due = self.wrap("list builds", self._build)
+        forced = self.wrap("list builds forced by insertions", self._build)
 
         def build(*a: Any, **k: Any) -> Any:
             # after an insertion or a removal the lists are invalid: that build comes at
             # the inlet's rate, not with the fluid's motion
             return (due if nlist.valid else forced)(*a, **k)
         nlist.build = build
-
-    def _wrap(self, label: str, fn: Any) -> Any:
-        def timed(*a: Any, **k: Any) -> Any:
-            t = time.perf_counter()
-            try:
-                return fn(*a, **k)
-            finally:
-                self.s[label] = self.s.get(label, 0.0) + time.perf_counter() - t
-        return timed
 
     def stop(self) -> None:
         for n, fn in self._saved.items():
