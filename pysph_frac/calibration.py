@@ -35,6 +35,12 @@ What the measurements found, and how the protocols below deal with it:
   hysteresis (a drop started below its angle stays pinned), so the calibrated
   angle is the advancing static angle of a drop that spreads from 100°; see
   :func:`measure_contact_angle`.
+
+Tiers (:func:`calibrate`'s ``tier``): the full tier runs these protocols at their
+defaults; the quick tier (QUICK_TIER) runs them shorter, so its uncertainties add the
+quick-vs-full difference measured at the same settings (:func:`quick_error_model`).
+:class:`CalibrationProgress` shows the progress of either with an ETA
+(docs/calibration.md §5).
 """
 
 from __future__ import annotations
@@ -42,10 +48,13 @@ from __future__ import annotations
 import json
 import logging
 import math
+import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Hashable, Sequence
 from dataclasses import asdict, dataclass, field
-from typing import Any
+from functools import cache
+from importlib import resources
+from typing import Any, TextIO
 
 import numpy as np
 
@@ -57,6 +66,7 @@ from .eos import Tait
 from .forces import InteractionForce, s_sf_for_contact_angle
 from .geometry import box_lattice, n_wall_layers, parallel_plates
 from .geometry.lattice import spherical_cap_lattice, spherical_cap_params
+from .integrators import ModifiedVelocityVerlet
 from .kernels import WendlandC2, support_from_n
 from .particles import FLUID, SOLID, ParticleSet
 from .registry import lookup
@@ -153,15 +163,40 @@ def _mean_err(vals: Sequence[float]) -> tuple[float, float]:
     return float(v.mean()), float(v.std(ddof=1) / math.sqrt(len(v)))
 
 
+#: steps between two progress updates from inside a calibration run (a float division and
+#: a clock read: negligible against a step of milliseconds)
+PROGRESS_EVERY = 10
+
+#: a measurement's progress hook: (fraction of the measurement done, what runs now)
+ProgressHook = Callable[[float, str], None]
+
+
 def _sample(sim: Simulation, t_settle: float, t_avg: float, every: int,
-            measure: Callable[[Simulation], Any]) -> list[Any]:
-    """Run to t_settle, then call measure every `every` steps until t_settle + t_avg."""
+            measure: Callable[[Simulation], Any],
+            on_time: Callable[[float], None] | None = None) -> list[Any]:
+    """Run to t_settle, then call measure every `every` steps until t_settle + t_avg;
+    ``on_time(sim.time)`` every PROGRESS_EVERY steps and once at the end."""
+    if on_time is not None:
+        sim.add_callback(PROGRESS_EVERY, lambda s: on_time(s.time))
     sim.run(t_end=t_settle)
     out = [measure(sim)]
     while sim.time < t_settle + t_avg:
         sim.run(n_steps=every)
         out.append(measure(sim))
+    if on_time is not None:
+        on_time(sim.time)
     return out
+
+
+def _run_hook(on_progress: ProgressHook | None, k: int, n: int, t_end: float,
+              detail: str) -> Callable[[float], None] | None:
+    """The _sample hook of run k of n (equal costs) of a measurement, each to t_end [s]."""
+    if on_progress is None:
+        return None
+
+    def hook(t: float) -> None:
+        on_progress((k + min(t / t_end, 1.0)) / n, detail)
+    return hook
 
 
 # -- film: Kirkwood-Buff ------------------------------------------------------------------
@@ -225,10 +260,16 @@ def zero_pressure_spacing(s_ff: float, res: Resolution, rtol: float = 1e-5) -> f
                                       tension=res.tension, n_neighbours=res.n_neighbours, rtol=rtol)
 
 
+#: film protocol times [s] at REF_DX (measure_slab_sigma): settle, then average
+FILM_T_SETTLE = 0.06
+FILM_T_AVG = 0.02
+
+
 def measure_slab_sigma(s_ff: float, res: Resolution, thickness: int = 16, width: int = 10,
                        seeds: Sequence[int] = (1, 2, 3), t_settle: float | None = None,
                        t_avg: float | None = None, perturb: float = 0.1,
-                       spacing: float | None = None) -> dict[str, Any]:
+                       spacing: float | None = None,
+                       on_progress: ProgressHook | None = None) -> dict[str, Any]:
     """σ [N/m] of a periodic planar film (Kirkwood-Buff), mean ± standard error over seeds.
 
     .. math:: \\sigma = \\frac{1}{2A}\\sum_i \\Big[W_{i,zz} - \\tfrac12(W_{i,xx}+W_{i,yy})\\Big]
@@ -245,19 +286,21 @@ def measure_slab_sigma(s_ff: float, res: Resolution, thickness: int = 16, width:
     per-seed values, ``p_aniso`` = p_T − p_N of the interior [Pa] (≈ 0 when the
     interior is stress-free; ½ p_aniso × thickness, returned as ``aniso_bias``,
     is the size of the error it could cause), ``rho_bulk`` = ρ0 Δx³/a³, the
-    spacing a and the wall time.
+    spacing a and the wall time.  ``on_progress(fraction, detail)`` is called every
+    PROGRESS_EVERY steps (:class:`CalibrationProgress`).
     """
     t0 = time.perf_counter()
-    t_settle = protocol_time(0.06, res) if t_settle is None else t_settle
-    t_avg = protocol_time(0.02, res) if t_avg is None else t_avg
+    t_settle = protocol_time(FILM_T_SETTLE, res) if t_settle is None else t_settle
+    t_avg = protocol_time(FILM_T_AVG, res) if t_avg is None else t_avg
     a = zero_pressure_spacing(s_ff, res) if spacing is None else spacing
     rho_bulk = res.mass / a**3
     width = max(width, math.ceil(2.4 * res.h / a))   # periodic sides >= 2 (h + skin)
     per_seed = []
-    for seed in seeds:
+    for i, seed in enumerate(seeds):
         sim, area = _film_sim(s_ff, res, thickness, width, a, perturb, seed)
         vals = _sample(sim, t_settle, t_avg, 20,
-                       lambda s, area=area: _film_state(s, area, 1.5 * res.h))
+                       lambda s, area=area: _film_state(s, area, 1.5 * res.h),
+                       _run_hook(on_progress, i, len(seeds), t_settle + t_avg, f"seed {seed}"))
         per_seed.append({k: float(np.mean([v[k] for v in vals])) for k in vals[0]}
                         | {"seed": int(seed), "n_samples": len(vals)})
         log.info("film s_ff=%.4g N seed %d: sigma=%.4g N/m, p_T-p_N=%.3g Pa", s_ff, seed,
@@ -304,7 +347,8 @@ def droplet_sim(radius_dx: float, s_ff: float, res: Resolution, seed: int = 0) -
 
 def measure_droplet(radius_dx: float, s_ff: float, res: Resolution,
                     seeds: Sequence[int] = (1, 2, 3), t_settle: float = 0.04,
-                    t_avg: float = 0.01) -> dict[str, Any]:
+                    t_avg: float = 0.01,
+                    on_progress: ProgressHook | None = None) -> dict[str, Any]:
     """Laplace σ of a free drop (g = 0) of initial radius ``radius_dx`` Δx.
 
     σ_R = p_mech R/2: Laplace's law with zero outside pressure and p_mech the
@@ -314,14 +358,17 @@ def measure_droplet(radius_dx: float, s_ff: float, res: Resolution,
     (configurations, :func:`rotated_ball`).  Also returned: asphericity
     (largest/smallest principal radius of gyration; mean and max over seeds),
     the centre-of-mass displacement [m] (the drop starts at rest, so momentum
-    conservation keeps it at 0) and the EOS pressure of the core.
+    conservation keeps it at 0) and the EOS pressure of the core.  ``on_progress``: as
+    for :func:`measure_slab_sigma`.
     """
     t0 = time.perf_counter()
     per_seed = []
-    for seed in seeds:
+    for i, seed in enumerate(seeds):
         sim = droplet_sim(radius_dx, s_ff, res, seed)
         x0 = np.average(sim.particles.x, axis=0, weights=sim.particles.m)
-        states = _sample(sim, t_settle, t_avg, 20, droplet_state)
+        states = _sample(sim, t_settle, t_avg, 20, droplet_state,
+                         _run_hook(on_progress, i, len(seeds), t_settle + t_avg,
+                                   f"seed {seed}"))
         sig = [s["p_mech"] * s["R"] / 2.0 for s in states]
         com = np.asarray(states[-1]["com"]) - x0
         per_seed.append({
@@ -436,8 +483,10 @@ def cap_angle(sim: Simulation, L: float) -> float:
 #: per component at t = 0, falling linearly to zero at T_ANNEAL [s] (docs/calibration.md §4.7)
 ANNEAL_DV = 0.03
 T_ANNEAL = 0.25
-#: default settling time [s] of a sessile drop at REF_DX (docs/calibration.md §4.5)
+#: default settling time [s] of a sessile drop at REF_DX (docs/calibration.md §4.5), and the
+#: averaging time after it
 T_SETTLE = 0.4
+T_AVG = 0.03
 
 
 def _annealer(dv: float, t_anneal: float, seed: int) -> Any:
@@ -464,7 +513,8 @@ def measure_contact_angle(s_ff: float, s_sf: float, res: Resolution, volume_dx3:
                           theta_init: float | Sequence[float] = 100.0,
                           t_settle: float | None = None, t_avg: float | None = None,
                           mu: float = 0.05, seed: int = 0, anneal_dv: float | None = None,
-                          t_anneal: float | None = None) -> dict[str, Any]:
+                          t_anneal: float | None = None,
+                          on_progress: ProgressHook | None = None) -> dict[str, Any]:
     """Static (advancing) contact angle [deg] of a sessile drop (g = 0) on a flat particle wall.
 
     Contact lines on the particle wall show a wide hysteresis: without annealing a
@@ -492,10 +542,11 @@ def measure_contact_angle(s_ff: float, s_sf: float, res: Resolution, volume_dx3:
     kicks have ended (``t_anneal`` < ``t_settle``).  Without it (``anneal_dv=0``) the
     drops stop 7-11° higher and the angle grows by about 5° per doubling of the drop
     volume; annealed, the 2000- and 4000-cell drops agree within 3° at s_sf/s_ff =
-    0.7, 0.8, 0.9 (docs/calibration.md §4.7-4.8).
+    0.7, 0.8, 0.9 (docs/calibration.md §4.7-4.8).  ``on_progress``: as for
+    :func:`measure_slab_sigma`.
     """
     t_settle = protocol_time(T_SETTLE, res) if t_settle is None else t_settle
-    t_avg = protocol_time(0.03, res) if t_avg is None else t_avg
+    t_avg = protocol_time(T_AVG, res) if t_avg is None else t_avg
     t_anneal = protocol_time(T_ANNEAL, res) if t_anneal is None else t_anneal
     if anneal_dv is None:
         anneal_dv = ANNEAL_DV * math.sqrt(s_ff / REF_S_FF * REF_RHO0 / res.rho0) * (
@@ -507,7 +558,7 @@ def measure_contact_angle(s_ff: float, s_sf: float, res: Resolution, volume_dx3:
     t0 = time.perf_counter()
     inits = [theta_init] if isinstance(theta_init, (int, float)) else list(theta_init)
     runs = []
-    for th0 in inits:
+    for i, th0 in enumerate(inits):
         sim, L = sessile_sim(s_ff, s_sf, res, volume_dx3, th0, mu=mu, seed=seed)
         if anneal_dv > 0:
             sim.add_callback(1, _annealer(anneal_dv, t_anneal, seed))
@@ -517,7 +568,9 @@ def measure_contact_angle(s_ff: float, s_sf: float, res: Resolution, volume_dx3:
             times.append(s.time)
             return cap_angle(s, L)
 
-        vals = np.asarray(_sample(sim, t_settle, t_avg, 50, measure))
+        vals = np.asarray(_sample(sim, t_settle, t_avg, 50, measure,
+                                  _run_hook(on_progress, i, len(inits), t_settle + t_avg,
+                                            f"start {th0:g} deg")))
         fits = cap_angle_fits(sim, L)
         fit_sys = float(np.std(fits, ddof=1)) if len(fits) > 1 else 0.0
         blocks = [b.mean() for b in np.array_split(vals, min(4, len(vals)))]
@@ -544,6 +597,373 @@ def measure_contact_angle(s_ff: float, s_sf: float, res: Resolution, volume_dx3:
             "wall_s": time.perf_counter() - t0}
 
 
+# -- progress -----------------------------------------------------------------------------------
+def format_duration(seconds: float) -> str:
+    """A wall time [s] as 45s, 3m10s or 1h02m; '?' when not known."""
+    if not math.isfinite(seconds) or seconds < 0:
+        return "?"
+    s = int(round(seconds))
+    if s < 60:
+        return f"{s}s"
+    m, s = divmod(s, 60)
+    if m < 60:
+        return f"{m}m{s:02d}s"
+    h, m = divmod(m, 60)
+    return f"{h}h{m:02d}m"
+
+
+class CalibrationProgress:
+    """Progress of a calibration against its plan, with an ETA.
+
+    The plan lists the measurements to run (units: the films, Laplace drops, sessile
+    drops, the verification drop), each weighted by its cost, fluid particles × time
+    steps (:func:`film_cost`, :func:`droplet_cost`, :func:`contact_cost`).  The runs
+    report their simulated time every PROGRESS_EVERY steps, so a unit's part done d_i is
+    its simulated time over the time planned, the fraction done is
+    f = Σ w_i d_i / Σ w_i and the ETA = elapsed (1 − f)/f.  How many films the s_ff
+    iteration needs is not known in advance: the plan holds the most it can take and
+    :meth:`drop` removes those not needed, which only raises f (f never falls).
+
+    Rendered as a tqdm bar on ``stream`` when it is a terminal and tqdm is installed
+    (the ``progress`` extra; ``bar`` forces it on or off), otherwise as a line every
+    ``log_every_s`` wall seconds such as
+    ``calibrate: 37 % (film 2/3, seed 1), elapsed 1m52s, ETA 3m10s``; ``quiet`` renders
+    nothing.  :meth:`write` prints a message (to ``out``, default stdout) without breaking
+    the bar.
+    """
+
+    def __init__(self, stream: TextIO | None = None, bar: bool | None = None,
+                 log_every_s: float = 20.0, quiet: bool = False, out: TextIO | None = None,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        self.stream = stream
+        self.out = out
+        self.bar_wanted = bar
+        self.log_every_s = log_every_s
+        self.quiet = quiet
+        self.clock = clock
+        self._units: dict[Hashable, list[Any]] = {}    # key -> [label, weight, done]
+        self._t0: float | None = None
+        self._t_end: float | None = None
+        self._last = -math.inf
+        self._label = ""
+        self._detail = ""
+        self._bar: Any = None
+        self._bar_checked = False
+
+    # -- the plan
+    def add(self, key: Hashable, label: str, weight: float) -> None:
+        """Plan a unit of cost ``weight`` (any unit common to the plan, > 0)."""
+        if key in self._units:
+            raise ValueError(f"progress: unit {key!r} planned twice")
+        if not weight > 0:
+            raise ValueError(f"progress: unit {key!r} needs a weight > 0, got {weight}")
+        self._units[key] = [label, float(weight), 0.0]
+
+    def drop(self, key: Hashable) -> None:
+        """Remove a planned unit that will not run (it must not have started)."""
+        u = self._units.get(key)
+        if u is None:
+            return
+        if u[2] > 0:
+            raise ValueError(f"progress: unit {key!r} has started and cannot be dropped")
+        del self._units[key]
+        self._tick()
+
+    @property
+    def planned(self) -> list[Hashable]:
+        return list(self._units)
+
+    # -- updates
+    def start(self, key: Hashable) -> ProgressHook:
+        """Begin unit ``key``; returns the hook its runs call with (fraction, detail)."""
+        u = self._units[key]
+        if self._t0 is None:
+            self._t0 = self._last = self.clock()
+        self._label, self._detail = u[0], ""
+
+        def update(frac: float, detail: str = "") -> None:
+            if frac > u[2]:
+                u[2] = min(frac, 1.0)
+            self._detail = detail
+            self._tick()
+        return update
+
+    def finish(self, key: Hashable) -> None:
+        """Unit ``key`` is done (whatever its runs reported)."""
+        self._units[key][2] = 1.0
+        self._detail = ""
+        self._tick()
+
+    @property
+    def fraction(self) -> float:
+        """Cost-weighted fraction of the plan done, in [0, 1] (1 for an empty plan)."""
+        tot = sum(u[1] for u in self._units.values())
+        if tot <= 0:
+            return 1.0
+        return min(1.0, sum(u[1] * u[2] for u in self._units.values()) / tot)
+
+    def elapsed(self) -> float:
+        """Wall time [s] since the first unit started (up to :meth:`close`)."""
+        if self._t0 is None:
+            return 0.0
+        return (self._t_end if self._t_end is not None else self.clock()) - self._t0
+
+    def eta(self) -> float:
+        """Wall time [s] still needed, elapsed (1 − f)/f; inf before any progress."""
+        f = self.fraction
+        if f <= 0:
+            return math.inf
+        return self.elapsed() * (1.0 - f) / f
+
+    def _eta_text(self) -> str:
+        # below 1 % the first steps (neighbour lists, the film spacing's bisection) say
+        # little about the rate
+        return format_duration(self.eta() if self.fraction >= 0.01 else math.inf)
+
+    def status(self) -> str:
+        """e.g. '37 % (film 2/3, seed 1), elapsed 1m52s, ETA 3m10s'."""
+        what = ", ".join(t for t in (self._label, self._detail) if t)
+        return (f"{100 * self.fraction:.0f} %" + (f" ({what})" if what else "")
+                + f", elapsed {format_duration(self.elapsed())}, ETA {self._eta_text()}")
+
+    # -- rendering
+    def _stream(self) -> TextIO:
+        return self.stream if self.stream is not None else sys.stderr
+
+    def _open_bar(self) -> None:
+        self._bar_checked = True
+        st = self._stream()
+        want = self.bar_wanted
+        if want is None:
+            isatty = getattr(st, "isatty", None)
+            want = bool(isatty and isatty())
+        if not want:
+            return
+        try:
+            from tqdm import tqdm
+        except ImportError:
+            return
+        self._bar = tqdm(total=1000, file=st, dynamic_ncols=True, leave=True,
+                         bar_format="calibrate {percentage:3.0f}%|{bar}| {desc}")
+
+    def _tick(self, force: bool = False) -> None:
+        if self.quiet or self._t0 is None:
+            return
+        if not self._bar_checked:
+            self._open_bar()
+        now = self.clock()
+        if self._bar is not None:
+            if force or now - self._last >= 0.5:
+                self._last = now
+                self._bar.n = int(round(1000 * self.fraction))
+                what = ", ".join(t for t in (self._label, self._detail) if t)
+                self._bar.set_description_str(f"{what} | elapsed "
+                                              f"{format_duration(self.elapsed())}, ETA "
+                                              f"{self._eta_text()}", refresh=False)
+                self._bar.refresh()
+            return
+        if force or now - self._last >= self.log_every_s:
+            self._last = now
+            print(f"calibrate: {self.status()}", file=self._stream(), flush=True)
+
+    def write(self, msg: str) -> None:
+        """Print a message (one line per finished measurement) without breaking the bar."""
+        out = self.out if self.out is not None else sys.stdout
+        if self._bar is not None:
+            self._bar.write(msg, file=out)
+        else:
+            print(msg, file=out, flush=True)
+
+    def close(self) -> None:
+        """End of the calibration: the last state, the bar closed (idempotent)."""
+        if self._t_end is not None:
+            return
+        if self._t0 is not None:
+            self._t_end = self.clock()
+        if self._bar is not None:
+            self._tick(force=True)
+            self._bar.close()
+            self._bar = None
+        elif not self.quiet and self._t0 is not None:
+            f = self.fraction
+            what = "done" if f >= 1.0 else f"stopped at {100 * f:.0f} %"
+            print(f"calibrate: {what}, elapsed {format_duration(self.elapsed())}",
+                  file=self._stream(), flush=True)
+
+
+def _dt_rest(res: Resolution, mu: float) -> float:
+    """The adaptive time step [s] at rest for viscosity ``mu`` [Pa s]: the acoustic and
+    viscous limits of the default integrator (the films' 0.3 Pa s set it at the paper's
+    settings, the acoustic limit elsewhere)."""
+    integ = ModifiedVelocityVerlet()
+    return integ.step_for(integ.limit_values(res.h, res.c, res.rho0, mu, 0.0, 0.0))
+
+
+#: cost of a film per fluid particle-step over a sessile drop's, its Kirkwood-Buff samples
+#: and the spacing's bisection included (CPU time of one thread: 1.08 at the paper's
+#: settings, 1.14 at the liquid settings at dx = 4e-4 m; a film step alone is 0.86 ×, the
+#: drop's wall particles cost too)
+FILM_COST_FACTOR = 1.1
+
+
+def film_cost(res: Resolution, thickness: int = 16, width: int = 10,
+              seeds: Sequence[int] = (1, 2, 3), t_settle: float | None = None,
+              t_avg: float | None = None, **_: Any) -> float:
+    """Planned cost of :func:`measure_slab_sigma` (same arguments): fluid particles ×
+    time steps × seeds.  The zero-pressure spacing is within 4 % of dx, so dx gives the
+    film's particle count without the bisection."""
+    t = (protocol_time(FILM_T_SETTLE, res) if t_settle is None else t_settle) + (
+        protocol_time(FILM_T_AVG, res) if t_avg is None else t_avg)
+    n = thickness * max(width, math.ceil(2.4 * res.h / res.dx)) ** 2
+    return FILM_COST_FACTOR * n * t / _dt_rest(res, res.mu_settle) * len(seeds)
+
+
+def droplet_cost(radius_dx: float, res: Resolution, seeds: Sequence[int] = (1, 2, 3),
+                 t_settle: float = 0.04, t_avg: float = 0.01, **_: Any) -> float:
+    """Planned cost of :func:`measure_droplet` (same arguments)."""
+    n = 4.0 / 3.0 * math.pi * radius_dx**3
+    return n * (t_settle + t_avg) / _dt_rest(res, res.mu_settle) * len(seeds)
+
+
+def contact_cost(res: Resolution, volume_dx3: float = 2000.0,
+                 theta_init: float | Sequence[float] = 100.0, t_settle: float | None = None,
+                 t_avg: float | None = None, mu: float = 0.05, **_: Any) -> float:
+    """Planned cost of :func:`measure_contact_angle` (same arguments): fluid particles ×
+    time steps × starts (the wall particles' share is in FILM_COST_FACTOR)."""
+    t = (protocol_time(T_SETTLE, res) if t_settle is None else t_settle) + (
+        protocol_time(T_AVG, res) if t_avg is None else t_avg)
+    starts = 1 if isinstance(theta_init, (int, float)) else len(theta_init)
+    return volume_dx3 * t / _dt_rest(res, mu) * starts
+
+
+# -- tiers and their uncertainty ------------------------------------------------------------------
+#: the full tier: every protocol at its default (the measurements of docs/calibration.md)
+FULL_TIER: dict[str, Any] = {"film_kw": {}, "contact_kw": {}, "drop_kw": {}, "max_iter": 5,
+                             "sigma_rtol": 0.05}
+
+#: the quick tier (docs/calibration.md §5): 2 film seeds, shorter films and sessile drops,
+#: at most 2 film iterations (+ the final film) and a 10 % σ tolerance.  Film and sessile
+#: times [s] are at REF_DX and scaled by protocol_time; the free drops' are not (as
+#: measure_droplet's defaults).  Its uncertainties include the quick-vs-full difference
+#: (quick_error_model).
+QUICK_TIER: dict[str, Any] = {
+    "film_kw": {"seeds": (1, 2), "t_settle": 0.04, "t_avg": 0.01},
+    "contact_kw": {"t_settle": 0.1, "t_avg": 0.01, "t_anneal": 0.06},
+    "drop_kw": {"seeds": (1, 2), "t_settle": 0.03, "t_avg": 0.01},
+    "max_iter": 2, "sigma_rtol": 0.1,
+}
+TIERS = {"full": FULL_TIER, "quick": QUICK_TIER}
+_SCALED_TIMES = {"film_kw": ("t_settle", "t_avg"),
+                 "contact_kw": ("t_settle", "t_avg", "t_anneal")}
+
+
+def tier_protocol(tier: str, res: Resolution) -> dict[str, Any]:
+    """The :func:`calibrate` keyword arguments of a tier ("quick" or "full") at ``res``:
+    film_kw, contact_kw, drop_kw (times [s] scaled to res.dx), max_iter, sigma_rtol."""
+    if tier not in TIERS:
+        raise ValueError(f"calibrate: tier must be one of {sorted(TIERS)}, got {tier!r}")
+    out: dict[str, Any] = {}
+    for k, v in TIERS[tier].items():
+        if isinstance(v, dict):
+            out[k] = {kk: protocol_time(vv, res) if kk in _SCALED_TIMES.get(k, ()) else vv
+                      for kk, vv in v.items()}
+        else:
+            out[k] = v
+    return out
+
+
+@cache
+def _tier_table() -> dict[str, Any]:
+    text = resources.files(__package__).joinpath("calibration_tiers.json").read_text("utf-8")
+    return json.loads(text)
+
+
+_SETTING_KEYS = ("force", "dx", "n_neighbours", "c", "tension", "density", "annealed")
+
+
+def tier_settings(res: Resolution, annealed: bool = True) -> dict[str, Any]:
+    """The settings an entry of the quick-vs-full table is keyed by."""
+    return {"force": res.force_model, "dx": res.dx, "n_neighbours": res.n_neighbours,
+            "c": res.c, "tension": res.tension, "density": res.density,
+            "annealed": bool(annealed)}
+
+
+def _same(a: Any, b: Any) -> bool:
+    if isinstance(a, (int, float)) and isinstance(b, (int, float)) and not isinstance(
+            a, bool):
+        return math.isclose(float(a), float(b), rel_tol=1e-9)
+    return a == b
+
+
+def quick_error_model(res: Resolution, annealed: bool = True,
+                      table: Sequence[dict[str, Any]] | None = None) -> dict[str, Any]:
+    """The quick tier's measured difference from the full tier for these settings.
+
+    An entry of ``calibration_tiers.json`` (or ``table``) gives, at one set of settings,
+    ``sigma_sys_rel``, the relative systematic of the quick σ (√(δ² + e²) of the measured
+    relative difference δ of the quick films' σ from the full films' at the same s_ff
+    and its standard error e), and ``theta_sys_deg`` [deg], the rms of θ_quick − θ_full
+    at the same strengths.  Returned is the entry measured at exactly these settings
+    (``exact`` True), else the nearest one (same force shape and annealing first, then
+    the nearest dx; ``exact`` False: its relative σ and its θ in degrees stand in for
+    these settings, which were not measured).
+    """
+    entries = list(table if table is not None else _tier_table()["quick_vs_full"])
+    if not entries:
+        raise ValueError("quick_error_model: the quick-vs-full table is empty")
+    want = tier_settings(res, annealed)
+    for e in entries:
+        if all(_same(e["settings"].get(k), want[k]) for k in _SETTING_KEYS):
+            return {**e, "exact": True}
+
+    def distance(e: dict[str, Any]) -> tuple[Any, ...]:
+        st = e["settings"]
+        return (st["force"] != want["force"], st["annealed"] != want["annealed"],
+                st["tension"] != want["tension"], abs(math.log(st["dx"] / want["dx"])))
+    return {**min(entries, key=distance), "exact": False}
+
+
+def describe_settings(st: dict[str, Any]) -> str:
+    """One line for a settings dict of the quick-vs-full table."""
+    return (f"force {st['force']}, dx = {st['dx']:g} m, N = {st['n_neighbours']:g}, "
+            f"c = {st['c']:g} m/s, tension {st['tension']}, density {st['density']}, "
+            + ("annealed" if st["annealed"] else "unannealed") + " drops")
+
+
+def _seed_basis(film: dict[str, Any]) -> tuple[float, str]:
+    """Within-run σ uncertainty [N/m] of a film measurement and what it is based on."""
+    n = len(film["seeds"])
+    err = float(film["sigma_err"])
+    if n < 2:
+        return 0.0, "one seed (no scatter measured)"
+    vals = [p["sigma"] for p in film["seeds"]]
+    if max(vals) - min(vals) <= 1e-9 * max(abs(v) for v in vals):
+        return 0.0, (f"{n} seeds agree to round-off (the jittered starts relax to the "
+                     "same film; no scatter measured)")
+    return err, f"standard error over {n} seeds"
+
+
+def _theta_basis(m: dict[str, Any]) -> tuple[float, str]:
+    """Within-run θ uncertainty [deg] of a sessile measurement and what it is based on."""
+    err = float(m["theta_err"])
+    what = "time scatter, creep and wall-cut fits of one drop"
+    if len(m["runs"]) > 1:
+        what += f", and the spread of its {len(m['runs'])} starts"
+    return (err, what) if err > 0 else (0.0, "one drop (no scatter measured)")
+
+
+def _pm(value: float, err: float | None, fmt: str, unit: str, efmt: str = ".2g") -> str:
+    """'value +- err unit', or, without a positive uncertainty, a note in its place
+    (never '+- 0')."""
+    v = format(value, fmt)
+    if err is None or not math.isfinite(err) or err <= 0:
+        return f"{v} {unit} (uncertainty not estimated)"
+    e = format(err, efmt)
+    if float(e) == 0.0:
+        e = format(err, ".2g")
+    return f"{v} +- {e} {unit}"
+
+
 # -- the calibration ----------------------------------------------------------------------------
 #: exponent of σ ∝ s_ff^k used for the first secant step (measured on stress-free films at
 #: c = 2.5 m/s: k = 0.69 between 6e-6 and 9.5e-6 N, 0.81 between 9.5e-6 and 1.5e-5 N)
@@ -552,7 +972,14 @@ SIGMA_EXPONENT_GUESS = 0.8
 
 @dataclass
 class CalibrationResult:
-    """Calibrated strengths with the measurements behind them (SI units)."""
+    """Calibrated strengths with the measurements behind them (SI units).
+
+    ``tier``: "full" or "quick".  ``sigma_err`` [N/m] and ``theta_err`` [deg] are the
+    uncertainties reported; ``sigma_err_within`` / ``theta_err_within`` their within-run
+    parts (seeds; one drop's scatter), ``sigma_err_basis`` / ``theta_err_basis`` say
+    what they are based on, and ``error_model`` is the quick-vs-full entry used (quick
+    tier only, :func:`quick_error_model`).
+    """
 
     sigma_target: float
     theta_target: float
@@ -574,21 +1001,75 @@ class CalibrationResult:
     contact: list[dict[str, Any]] = field(default_factory=list)
     verification: dict[str, Any] | None = None
     wall_s: float = 0.0
+    tier: str = "full"
+    sigma_err_within: float | None = None
+    theta_err_within: float | None = None
+    sigma_err_basis: str = ""
+    theta_err_basis: str = ""
+    error_model: dict[str, Any] | None = None
 
     def to_json(self) -> str:
         return json.dumps(asdict(self), indent=2)
 
     def summary(self) -> str:
         th = ("n/a" if self.theta_measured is None
-              else f"{self.theta_measured:.1f} +- {self.theta_err:.1f} deg")
-        return (f"dx = {self.dx:g} m, h = {self.h:.4g} m, c = {self.c:g} m/s\n"
-                f"s_ff = {self.s_ff:.4g} N  (mean field {self.s_ff_mean_field:.4g} N): "
-                f"sigma = {self.sigma_measured:.4g} +- {self.sigma_err:.2g} N/m "
-                f"(target {self.sigma_target:g})\n"
-                f"s_sf = {self.s_sf:.4g} N  (s_sf/s_ff = {self.s_sf / self.s_ff:.4f}; mean field "
-                f"{self.s_sf_mean_field / self.s_ff_mean_field:.4f}): theta = {th} "
-                f"(target {self.theta_target:g} deg)\n"
-                f"wall time {self.wall_s:.0f} s")
+              else _pm(self.theta_measured, self.theta_err, ".1f", "deg", ".1f"))
+        lines = [f"tier: {self.tier}",
+                 f"dx = {self.dx:g} m, h = {self.h:.4g} m, c = {self.c:g} m/s",
+                 f"s_ff = {self.s_ff:.4g} N  (mean field {self.s_ff_mean_field:.4g} N): "
+                 f"sigma = {_pm(self.sigma_measured, self.sigma_err, '.4g', 'N/m')} "
+                 f"(target {self.sigma_target:g})",
+                 f"s_sf = {self.s_sf:.4g} N  (s_sf/s_ff = {self.s_sf / self.s_ff:.4f}; mean "
+                 f"field {self.s_sf_mean_field / self.s_ff_mean_field:.4f}): theta = {th} "
+                 f"(target {self.theta_target:g} deg)"]
+        if self.sigma_err_basis:
+            lines.append(f"  sigma uncertainty: {self.sigma_err_basis}")
+        if self.theta_err_basis and self.theta_measured is not None:
+            lines.append(f"  theta uncertainty: {self.theta_err_basis}")
+        m = self.error_model
+        if m and m.get("s_ff_rel") is not None:
+            lines.append(f"  quick tier against the full tier at "
+                         f"{'these settings' if m.get('exact') else 'the settings measured'}: "
+                         f"s_ff {100 * m['s_ff_rel']:+.1f} %, s_sf {100 * m['s_sf_rel']:+.1f} % "
+                         "(docs/calibration.md §5)")
+        lines.append(f"wall time {self.wall_s:.0f} s")
+        return "\n".join(lines)
+
+
+def _set_uncertainties(out: CalibrationResult, film: dict[str, Any], res: Resolution,
+                       annealed: bool) -> None:
+    """Reported σ and θ uncertainties of ``out`` and their basis: the within-run parts,
+    and for the quick tier combined in quadrature with the quick-vs-full systematic."""
+    sw, sb = _seed_basis(film)
+    out.sigma_err_within = sw
+    tw: float | None = None
+    tb = ""
+    if out.verification is not None:
+        tw, tb = _theta_basis(out.verification)
+    out.theta_err_within = tw
+    if out.tier != "quick":
+        out.sigma_err, out.sigma_err_basis = sw, sb
+        if tw is not None:
+            out.theta_err, out.theta_err_basis = tw, "within-run: " + tb
+        return
+    model = quick_error_model(res, annealed)
+    out.error_model = model
+    where = ("measured at these settings" if model["exact"] else
+             f"measured at {describe_settings(model['settings'])}, not at these settings: "
+             "taken as a relative value")
+    rel = float(model["sigma_sys_rel"])
+    sys_s = rel * abs(out.sigma_measured)
+    out.sigma_err = math.hypot(sw, sys_s)
+    out.sigma_err_basis = (f"{sb}{f' ({sw:.2g} N/m)' if sw > 0 else ''} combined with the "
+                           f"quick tier's difference from the full tier, {100 * rel:.1f} % "
+                           f"({where})")
+    if tw is not None:
+        sys_t = float(model["theta_sys_deg"])
+        out.theta_err = math.hypot(tw, sys_t)
+        where_t = where.replace("taken as a relative value", "taken in degrees")
+        out.theta_err_basis = (f"{tb}{f' ({tw:.2g} deg)' if tw > 0 else ''} combined with "
+                               f"the quick tier's difference from the full tier, "
+                               f"{sys_t:.1f} deg rms ({where_t})")
 
 
 def secant_log_step(points: Sequence[tuple[float, float]], target: float,
@@ -606,11 +1087,16 @@ def secant_log_step(points: Sequence[tuple[float, float]], target: float,
 
 def calibrate(sigma: float = 0.0728, theta: float = 65.0, res: Resolution | None = None,
               ratios: Sequence[float] = (0.7, 0.8, 0.9), laplace_radii: Sequence[float] = (),
-              verify: bool = True, sigma_rtol: float = 0.05, max_iter: int = 5,
+              verify: bool = True, sigma_rtol: float | None = None, max_iter: int | None = None,
               s_ff_start: float | None = None, film_kw: dict[str, Any] | None = None,
               contact_kw: dict[str, Any] | None = None, drop_kw: dict[str, Any] | None = None,
-              progress: Callable[[str], None] | None = None) -> CalibrationResult:
+              progress: Callable[[str], None] | None = None, tier: str = "full",
+              tracker: CalibrationProgress | None = None) -> CalibrationResult:
     """Find s_ff [N] giving σ [N/m] and s_sf [N] giving θ [deg] at resolution `res`.
+
+    ``tier`` ("full" or "quick", :func:`tier_protocol`) sets the protocols' defaults;
+    ``film_kw``, ``contact_kw``, ``drop_kw``, ``max_iter`` and ``sigma_rtol`` given here
+    override them.
 
     1. s_ff: from ``s_ff_start`` (default: the mean field, which at c = 2.5 m/s is
        within 10 % of the answer) measure σ on films (:func:`measure_slab_sigma`) and
@@ -623,30 +1109,59 @@ def calibrate(sigma: float = 0.0728, theta: float = 65.0, res: Resolution | None
     3. s_sf: θ on annealed sessile drops (:func:`measure_contact_angle`, options in
        ``contact_kw``) for s_sf/s_ff in ``ratios``; cos θ is fitted linearly in the
        ratio and solved for the target; ``verify`` measures θ again with that ratio.
+
+    ``progress`` gets one line per finished measurement; ``tracker`` (a
+    :class:`CalibrationProgress`) is given the plan and the runs' progress.  The
+    uncertainties reported: the full tier's are within-run (seeds, one drop's scatter);
+    the quick tier's add the quick-vs-full difference (:func:`quick_error_model`), so a
+    zero seed spread is never reported as a zero uncertainty.
     """
     t0 = time.perf_counter()
     res = res or Resolution()
-    film_kw = dict(film_kw or {})
-    contact_kw = dict(contact_kw or {})
-    drop_kw = dict(drop_kw or {})
+    proto = tier_protocol(tier, res)
+    film_kw = {**proto["film_kw"], **(film_kw or {})}
+    contact_kw = {**proto["contact_kw"], **(contact_kw or {})}
+    drop_kw = {**proto["drop_kw"], **(drop_kw or {})}
+    max_iter = proto["max_iter"] if max_iter is None else max_iter
+    sigma_rtol = proto["sigma_rtol"] if sigma_rtol is None else sigma_rtol
     say = progress or (lambda msg: log.info("%s", msg))
+    tk = tracker if tracker is not None else CalibrationProgress(quiet=True)
+    # the plan: the most films the iteration can take, then what follows them
+    w_film = film_cost(res, **film_kw)
+    for it in range(max_iter):
+        tk.add(("film", it), f"film {it + 1}/{max_iter}", w_film)
+    tk.add(("film", "final"), "film (final)", w_film)
+    for r in laplace_radii:
+        tk.add(("laplace", r), f"Laplace R = {r:g} dx", droplet_cost(r, res, **drop_kw))
+    w_drop = contact_cost(res, **contact_kw)
+    for i, q in enumerate(ratios):
+        tk.add(("contact", i), f"contact angle {i + 1}/{len(ratios)} (s_sf/s_ff = {q:g})",
+               w_drop)
+    if ratios and verify:
+        tk.add("verification", "verification", w_drop)
+
     s_mf = mean_field_s_ff(sigma, res)
     out = CalibrationResult(sigma, theta, res.dx, res.h, res.c, res.n_neighbours, s_mf, 0.0,
-                            s_mf, s_sf_for_contact_angle(s_mf, theta), math.nan, math.nan)
+                            s_mf, s_sf_for_contact_angle(s_mf, theta), math.nan, math.nan,
+                            tier=tier)
     s = s_ff_start if s_ff_start is not None else s_mf
     pts: list[tuple[float, float]] = []
     for it in range(max_iter):
-        m = measure_slab_sigma(s, res, **film_kw)
+        m = measure_slab_sigma(s, res, on_progress=tk.start(("film", it)), **film_kw)
+        tk.finish(("film", it))
         m["iteration"] = it
         out.film.append(m)
         pts.append((s, m["sigma"]))
-        say(f"film {it}: s_ff = {s:.4g} N -> sigma = {m['sigma']:.4g} +- {m['sigma_err']:.2g} "
-            f"N/m (p_T-p_N = {m['p_aniso']:.2g} Pa, {m['wall_s']:.0f} s)")
+        say(f"film {it}: s_ff = {s:.4g} N -> sigma = "
+            f"{_pm(m['sigma'], m['sigma_err'], '.4g', 'N/m')} "
+            f"(p_T-p_N = {m['p_aniso']:.2g} Pa, {m['wall_s']:.0f} s)")
         tol = max(sigma_rtol, 2.0 * m["sigma_err"] / m["sigma"])
         if abs(m["sigma"] / sigma - 1.0) < tol:
             out.converged = True
             break
         s = secant_log_step(pts, sigma)
+    for j in range(len(out.film), max_iter):
+        tk.drop(("film", j))
     # best estimate: interpolate between the two points nearest to the target in log σ
     near = sorted(pts, key=lambda p: abs(math.log(p[1] / sigma)))[:2]
     near.sort()
@@ -659,38 +1174,49 @@ def calibrate(sigma: float = 0.0728, theta: float = 65.0, res: Resolution | None
     best = min(out.film, key=lambda mm: abs(mm["s_ff"] - s_best))
     out.s_ff = s_best
     if abs(best["s_ff"] / s_best - 1.0) < 1e-9:
-        out.sigma_measured, out.sigma_err = best["sigma"], best["sigma_err"]
+        tk.drop(("film", "final"))
     else:
-        m = measure_slab_sigma(s_best, res, **film_kw)
-        m["iteration"] = len(out.film)
-        m["final"] = True
-        out.film.append(m)
-        out.sigma_measured, out.sigma_err = m["sigma"], m["sigma_err"]
-        say(f"film (final): s_ff = {s_best:.4g} N -> sigma = {m['sigma']:.4g} +- "
-            f"{m['sigma_err']:.2g} N/m")
+        best = measure_slab_sigma(s_best, res, on_progress=tk.start(("film", "final")),
+                                  **film_kw)
+        tk.finish(("film", "final"))
+        best["iteration"] = len(out.film)
+        best["final"] = True
+        out.film.append(best)
+        say(f"film (final): s_ff = {s_best:.4g} N -> sigma = "
+            f"{_pm(best['sigma'], best['sigma_err'], '.4g', 'N/m')}")
+    out.sigma_measured, out.sigma_err = best["sigma"], best["sigma_err"]
     out.converged = abs(out.sigma_measured / sigma - 1.0) < max(
         sigma_rtol, 2.0 * out.sigma_err / max(out.sigma_measured, 1e-300))
     out.s_ff_mean_field = s_mf
     for r in laplace_radii:
-        d = measure_droplet(r, out.s_ff, res, **drop_kw)
+        d = measure_droplet(r, out.s_ff, res, on_progress=tk.start(("laplace", r)), **drop_kw)
+        tk.finish(("laplace", r))
         out.laplace.append(d)
-        say(f"Laplace: R = {d['R'] / res.dx:.2f} dx -> sigma = {d['sigma']:.4g} +- "
-            f"{d['sigma_err']:.2g} N/m (asphericity {d['asphericity_max']:.3f})")
+        say(f"Laplace: R = {d['R'] / res.dx:.2f} dx -> sigma = "
+            f"{_pm(d['sigma'], d['sigma_err'], '.4g', 'N/m')} "
+            f"(asphericity {d['asphericity_max']:.3f})")
     if ratios:
-        for q in ratios:
-            m = measure_contact_angle(out.s_ff, q * out.s_ff, res, **contact_kw)
+        for i, q in enumerate(ratios):
+            m = measure_contact_angle(out.s_ff, q * out.s_ff, res,
+                                      on_progress=tk.start(("contact", i)), **contact_kw)
+            tk.finish(("contact", i))
             out.contact.append(m)
-            say(f"contact angle: s_sf/s_ff = {q:.3f} -> theta = {m['theta']:.1f} +- "
-                f"{m['theta_err']:.1f} deg ({m['wall_s']:.0f} s)")
+            say(f"contact angle: s_sf/s_ff = {q:.3f} -> theta = "
+                f"{_pm(m['theta'], m['theta_err'], '.1f', 'deg', '.1f')} ({m['wall_s']:.0f} s)")
         q_star = interpolate_ratio([(m["ratio"], m["theta"]) for m in out.contact], theta)
         out.s_sf = float(q_star * out.s_ff)
         if verify:
-            m = measure_contact_angle(out.s_ff, out.s_sf, res, **contact_kw)
+            m = measure_contact_angle(out.s_ff, out.s_sf, res,
+                                      on_progress=tk.start("verification"), **contact_kw)
+            tk.finish("verification")
             m["verification"] = True
             out.verification = m
-            out.theta_measured, out.theta_err = m["theta"], m["theta_err"]
-            say(f"verification: s_sf/s_ff = {q_star:.4f} -> theta = {m['theta']:.1f} +- "
-                f"{m['theta_err']:.1f} deg")
+            out.theta_measured = m["theta"]
+            say(f"verification: s_sf/s_ff = {q_star:.4f} -> theta = "
+                f"{_pm(m['theta'], m['theta_err'], '.1f', 'deg', '.1f')}")
+    annealed = contact_kw.get("anneal_dv") is None or contact_kw["anneal_dv"] > 0
+    _set_uncertainties(out, best, res, annealed)
+    tk.close()
     out.wall_s = time.perf_counter() - t0
     return out
 

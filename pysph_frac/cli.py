@@ -104,8 +104,9 @@ def _parser() -> argparse.ArgumentParser:
     k = sub.add_parser("calibrate", help="calibrate s_ff and s_sf for a surface tension and "
                        "contact angle", description="Measure sigma on planar films and theta "
                        "on sessile drops and find the pairwise-force strengths s_ff, s_sf "
-                       "(pysph_frac.calibration, docs/calibration.md). Takes tens of minutes "
-                       "(--quick: a few).")
+                       "(pysph_frac.calibration, docs/calibration.md). The full tier takes about "
+                       "an hour on 2 cores at the paper's settings, --quick about 5 min; "
+                       "both show the progress with an ETA on stderr.")
     k.add_argument("--sigma", type=float, default=0.0728, metavar="N/m",
                    help="target surface tension (default 0.0728)")
     k.add_argument("--theta", type=float, default=65.0, metavar="DEG",
@@ -146,7 +147,9 @@ def _parser() -> argparse.ArgumentParser:
                    help="the kicks fall to zero at this time (default 0.25 s x dx/2e-4, "
                    "--quick 0.06 s x dx/2e-4)")
     k.add_argument("--quick", action="store_true",
-                   help="one seed per film, shorter runs (a rough answer in minutes)")
+                   help="the quick tier: 2 seeds per film, shorter runs, about 5 min on 2 "
+                   "cores at the paper's settings; its uncertainties include the measured "
+                   "quick-vs-full difference (docs/calibration.md 5)")
     k.add_argument("--threads", type=int, default=None, metavar="N",
                    help="OpenMP threads (default: OMP_NUM_THREADS or all)")
     k.add_argument("--out", metavar="FILE.json", help="write the result as JSON")
@@ -538,10 +541,6 @@ def _bench(argv: list[str]) -> int:
 
 
 # -- calibrate ------------------------------------------------------------------------------------
-#: sessile-drop settling time [s] of ``calibrate --quick`` at calibration.REF_DX
-_QUICK_SETTLE = 0.1
-
-
 def _calibrate(args: argparse.Namespace) -> int:
     from . import calibration as cal
 
@@ -573,8 +572,9 @@ def _calibrate(args: argparse.Namespace) -> int:
         if args.anneal_dv is not None and not (args.anneal_dv >= 0
                                                and math.isfinite(args.anneal_dv)):
             raise _InputError(f"--anneal-dv: must be >= 0 m/s, got {args.anneal_dv}")
-        t_settle = cal.protocol_time(_QUICK_SETTLE if args.quick else cal.T_SETTLE,
-                                     cal.Resolution(dx=args.dx))
+        tier = "quick" if args.quick else "full"
+        t_settle = cal.tier_protocol(tier, cal.Resolution(dx=args.dx))["contact_kw"].get(
+            "t_settle", cal.protocol_time(cal.T_SETTLE, cal.Resolution(dx=args.dx)))
         if args.t_anneal is not None and not 0.0 < args.t_anneal < t_settle:
             raise _InputError(f"--t-anneal: must be in (0, {t_settle}) s (the settling "
                               f"time), got {args.t_anneal}")
@@ -591,31 +591,26 @@ def _calibrate(args: argparse.Namespace) -> int:
                          threads=args.threads, force_model=args.force, tension=tension,
                          density=args.density, density_diffusion=args.density_diffusion,
                          density_diffusion_form=args.diffusion_form)
-    kw: dict[str, Any] = {}
-    if args.quick:
-        def t(x: float) -> float:
-            return cal.protocol_time(x, res)
-
-        kw = {"film_kw": {"seeds": (1,), "t_settle": t(0.04), "t_avg": t(0.01)},
-              "contact_kw": {"t_settle": t(_QUICK_SETTLE), "t_avg": t(0.01),
-                             "t_anneal": t(0.06)},
-              "drop_kw": {"seeds": (1,), "t_settle": 0.03, "t_avg": 0.01},
-              "max_iter": 3, "sigma_rtol": 0.1}
-    contact = kw.setdefault("contact_kw", {})
+    contact: dict[str, Any] = {}
     if args.anneal_dv is not None:
         contact["anneal_dv"] = args.anneal_dv
     if args.t_anneal is not None:
         contact["t_anneal"] = args.t_anneal
-    with _logging(args.log_level):
+    # a bar with the ETA on a terminal (tqdm), else a line every 20 s on stderr
+    tracker = cal.CalibrationProgress(stream=sys.stderr)
+    with _logging(args.log_level), _tqdm_safe_logging():
         try:
             out = cal.calibrate(args.sigma, args.theta, res, ratios=ratios,
                                 laplace_radii=radii, verify=not args.no_verify,
-                                progress=lambda msg: print(msg, flush=True), **kw)
+                                progress=tracker.write, tier=tier, tracker=tracker,
+                                contact_kw=contact)
         except Exception as exc:
             log.error("%s: %s", type(exc).__name__, exc)
             if args.log_level == "DEBUG":
                 traceback.print_exc()
             return EXIT_FAIL
+        finally:
+            tracker.close()
     print(out.summary())
     if args.out:
         from .io.atomic import atomic_write

@@ -220,7 +220,8 @@ def test_cli_calibrate_writes_json(tmp_path, monkeypatch, capsys):
     assert seen["density"] == ("continuity", 0.05, "balanced") and seen["tension"] == "bulk"
     assert seen["sigma"] == 0.05 and seen["theta"] == 70 and seen["dx"] == 1e-4
     assert seen["c"] == 5 and seen["ratios"] == [0.6, 0.7] and seen["laplace_radii"] == [7, 9]
-    assert seen["film_kw"]["seeds"] == (1,)
+    assert seen["tier"] == "quick" and seen["contact_kw"] == {}
+    assert isinstance(seen["tracker"], cal.CalibrationProgress)
     data = json.loads(out.read_text())
     assert data["s_ff"] == 1.5e-5 and data["theta_measured"] == 65.5
     assert "s_ff = 1.5e-05 N" in capsys.readouterr().out
@@ -286,3 +287,272 @@ def test_resolution_carries_the_density_model_and_its_diffusion():
     sim, _ = cal.sessile_sim(3.8e-4, 2.39e-4, res, 500, 100.0, mu=0.05)
     assert sim.density == "continuity" and sim.density_diffusion == 0.02
     assert cal.Resolution().density_diffusion == 0.1
+
+
+# -- progress and ETA ----------------------------------------------------------------------------
+class _Clock:
+    """A settable wall clock [s]."""
+
+    def __init__(self) -> None:
+        self.t = 100.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def _plan(tk, n_films=3):
+    for it in range(n_films):
+        tk.add(("film", it), f"film {it + 1}/{n_films}", 10.0)
+    tk.add(("film", "final"), "film (final)", 10.0)
+    for i in range(3):
+        tk.add(("contact", i), f"contact angle {i + 1}/3", 20.0)
+    tk.add("verification", "verification", 20.0)
+
+
+def test_progress_fraction_eta_and_plan_shrink():
+    """The weighted fraction grows monotonically, dropping the films not needed only
+    raises it, it ends at 1, and the ETA is elapsed (1 - f)/f."""
+    clock = _Clock()
+    tk = cal.CalibrationProgress(quiet=True, clock=clock)
+    _plan(tk)                                   # 4 films x 10 + 4 drops x 20 = 120
+    assert tk.fraction == 0.0 and tk.eta() == math.inf
+    seen = [tk.fraction]
+    hook = tk.start(("film", 0))
+    for frac in np.linspace(0.0, 1.0, 11):
+        clock.t += 1.0
+        hook(frac, "seed 1" if frac < 0.5 else "seed 2")
+        hook(frac * 0.5, "late, smaller report")         # never moves back
+        seen.append(tk.fraction)
+    assert tk.fraction == pytest.approx(10.0 / 120.0)
+    assert tk.elapsed() == pytest.approx(11.0)
+    assert tk.eta() == pytest.approx(11.0 * (1 - 10 / 120) / (10 / 120))
+    tk.finish(("film", 0))
+    # converged after the first film, at a measured point: the rest of the films go
+    before = tk.fraction
+    for key in [("film", 1), ("film", 2), ("film", "final")]:
+        tk.drop(key)
+        seen.append(tk.fraction)
+    assert tk.fraction == pytest.approx(10.0 / 90.0) and tk.fraction > before
+    with pytest.raises(ValueError, match="cannot be dropped"):
+        tk.drop(("film", 0))
+    for key in [("contact", 0), ("contact", 1), ("contact", 2), "verification"]:
+        h = tk.start(key)
+        for frac in (0.25, 0.5, 1.0):
+            clock.t += 5.0
+            h(frac, "start 100 deg")
+            seen.append(tk.fraction)
+        tk.finish(key)
+    assert all(b >= a for a, b in zip(seen, seen[1:], strict=False))
+    assert tk.fraction == 1.0 and tk.eta() == 0.0
+    tk.close()
+    assert tk.elapsed() == pytest.approx(71.0)
+    clock.t += 50.0                             # closed: the elapsed time stays
+    assert tk.elapsed() == pytest.approx(71.0)
+
+
+def test_progress_text_lines_without_a_terminal():
+    """Not a terminal: one line every log_every_s wall seconds with the unit, the run,
+    the elapsed time and the ETA, and a last line at close."""
+    import io
+
+    clock = _Clock()
+    buf = io.StringIO()
+    tk = cal.CalibrationProgress(stream=buf, log_every_s=20.0, clock=clock)
+    _plan(tk, 2)                                # 3 films x 10 + 80 = 110
+    hook = tk.start(("film", 0))
+    for _ in range(12):                         # 5 s between updates, 60 s in all
+        clock.t += 5.0
+        hook(min(1.0, (clock.t - 100.0) / 60.0), "seed 2")
+    lines = buf.getvalue().splitlines()
+    assert len(lines) == 3, lines               # at 20, 40 and 60 s
+    f = 40.0 / 60.0 * 10.0 / 110.0
+    eta = cal.format_duration(40.0 * (1 - f) / f)
+    assert lines[1] == f"calibrate: {100 * f:.0f} % (film 1/2, seed 2), elapsed 40s, ETA {eta}"
+    tk.write("film 0: done")                    # messages go to stdout, not the stream
+    tk.close()
+    assert buf.getvalue().splitlines()[-1] == "calibrate: stopped at 9 %, elapsed 1m00s"
+
+
+def test_progress_bar_on_request():
+    """With bar=True (a terminal) and tqdm installed the progress is a bar whose postfix
+    names the unit and carries the ETA."""
+    import io
+
+    pytest.importorskip("tqdm")
+    clock = _Clock()
+    buf = io.StringIO()
+    tk = cal.CalibrationProgress(stream=buf, bar=True, clock=clock)
+    tk.add("a", "film 1/1", 1.0)
+    tk.add("b", "verification", 3.0)
+    hook = tk.start("a")
+    clock.t += 10.0
+    hook(1.0, "seed 1")
+    tk.finish("a")
+    tk.start("b")
+    tk.close()
+    text = buf.getvalue()
+    assert "calibrate" in text and "ETA 30s" in text and "film 1/1" in text
+
+
+def test_format_duration():
+    assert [cal.format_duration(s) for s in (0.4, 45, 190, 3725, math.inf, math.nan)] == [
+        "0s", "45s", "3m10s", "1h02m", "?", "?"]
+
+
+def test_runs_report_their_progress():
+    """A film's run reports its simulated time every PROGRESS_EVERY steps: fractions
+    that grow to 1 over the seeds (a tiny film, a few dozen steps)."""
+    res = cal.Resolution(threads=1)
+    got = []
+    dt = 2.2e-5
+    cal.measure_slab_sigma(1.5e-5, res, thickness=4, width=10, seeds=(1, 2),
+                           t_settle=30 * dt, t_avg=10 * dt, spacing=res.dx,
+                           on_progress=lambda f, d: got.append((f, d)))
+    fr = [f for f, _ in got]
+    assert len(got) >= 6 and fr[-1] == pytest.approx(1.0)
+    assert all(b >= a - 1e-12 for a, b in zip(fr, fr[1:], strict=False))
+    assert {d for _, d in got} == {"seed 1", "seed 2"}
+    assert max(f for f, d in got if d == "seed 1") == pytest.approx(0.5)
+
+
+def test_planned_costs_scale_with_runs_and_time():
+    """Costs are fluid particles x steps x runs: twice the seeds or the time, twice the
+    cost; the quick tier plans less than the full one."""
+    res = cal.Resolution()
+    assert cal.film_cost(res, seeds=(1, 2)) == pytest.approx(2 / 3 * cal.film_cost(res))
+    assert cal.contact_cost(res, theta_init=(100, 35)) == pytest.approx(
+        2 * cal.contact_cost(res))
+    assert cal.contact_cost(res, t_settle=0.8, t_avg=0.06) == pytest.approx(
+        2 * cal.contact_cost(res))
+    q = cal.tier_protocol("quick", res)
+    assert cal.film_cost(res, **q["film_kw"]) < cal.film_cost(res)
+    assert cal.contact_cost(res, **q["contact_kw"]) < cal.contact_cost(res)
+    assert cal.droplet_cost(9, res) > cal.droplet_cost(7, res)
+
+
+# -- tiers and uncertainty -----------------------------------------------------------------------
+def test_tier_protocol_scales_quick_times():
+    ref, coarse = cal.Resolution(), cal.Resolution(dx=4e-4)
+    q, qc = cal.tier_protocol("quick", ref), cal.tier_protocol("quick", coarse)
+    assert q["film_kw"]["seeds"] == (1, 2) and len(q["film_kw"]["seeds"]) >= 2
+    assert qc["contact_kw"]["t_settle"] == pytest.approx(2 * q["contact_kw"]["t_settle"])
+    assert qc["drop_kw"] == q["drop_kw"]                 # the free drops' times are absolute
+    assert cal.tier_protocol("full", ref)["film_kw"] == {}
+    with pytest.raises(ValueError, match="tier"):
+        cal.tier_protocol("medium", ref)
+
+
+_TABLE = [
+    {"settings": {"force": "shigorina2019", "dx": 2e-4, "n_neighbours": 40.0, "c": 2.5,
+                  "tension": "full", "density": "summation", "annealed": True},
+     "sigma_sys_rel": 0.02, "theta_sys_deg": 4.0, "s_ff_rel": 0.0, "s_sf_rel": 0.05},
+    {"settings": {"force": "smooth", "dx": 4e-4, "n_neighbours": 90.0, "c": 5.0,
+                  "tension": "none", "density": "summation", "annealed": False},
+     "sigma_sys_rel": 0.01, "theta_sys_deg": 2.0, "s_ff_rel": 0.0, "s_sf_rel": 0.01},
+]
+
+
+def test_quick_error_model_exact_and_nearest():
+    paper = cal.quick_error_model(cal.Resolution(), True, _TABLE)
+    assert paper["exact"] and paper["sigma_sys_rel"] == 0.02
+    liquid = cal.Resolution(dx=4e-4, n_neighbours=90, c=5.0, force_model="smooth",
+                            tension="none")
+    assert cal.quick_error_model(liquid, False, _TABLE)["exact"]
+    # the same liquid at dx = 2e-4: the nearest entry of the same force, as a relative value
+    fine = cal.quick_error_model(cal.Resolution(n_neighbours=90, c=5.0, force_model="smooth",
+                                                tension="none"), False, _TABLE)
+    assert not fine["exact"] and fine["settings"]["force"] == "smooth"
+    # the shipped table covers the CLI's default settings exactly
+    assert cal.quick_error_model(cal.Resolution())["exact"]
+
+
+_BARE_ZERO = r"\+-\s*0(?:\.0*)?(?![\d.eE])"
+
+
+def _result(tier, seeds_sigma, theta_err=2.0):
+    res = cal.Resolution()
+    film = {"sigma": float(np.mean(seeds_sigma)),
+            "sigma_err": cal._mean_err(seeds_sigma)[1],
+            "seeds": [{"sigma": v} for v in seeds_sigma]}
+    out = cal.CalibrationResult(0.0728, 65.0, res.dx, res.h, res.c, res.n_neighbours,
+                                1.5e-5, 1.0e-5, 1.5e-5, 1.07e-5, film["sigma"],
+                                film["sigma_err"], 65.5, theta_err, tier=tier)
+    out.verification = {"theta": 65.5, "theta_err": theta_err, "runs": [{}]}
+    return out, film, res
+
+
+@pytest.mark.parametrize("seeds", [[0.0711, 0.0711], [0.0711]])
+def test_quick_zero_spread_gets_the_error_model(seeds):
+    """A quick result whose seeds agree to round-off (or that has one seed) reports the
+    measured quick-vs-full difference as its uncertainty and says so."""
+    import re
+
+    out, film, res = _result("quick", seeds)
+    cal._set_uncertainties(out, film, res, annealed=True)
+    model = cal.quick_error_model(res)
+    assert out.sigma_err_within == 0.0
+    assert out.sigma_err == pytest.approx(model["sigma_sys_rel"] * 0.0711) and out.sigma_err > 0
+    assert ("round-off" if len(seeds) > 1 else "one seed") in out.sigma_err_basis
+    assert "full tier" in out.sigma_err_basis
+    assert out.theta_err == pytest.approx(math.hypot(2.0, model["theta_sys_deg"]))
+    text = out.summary()
+    assert "tier: quick" in text and "sigma uncertainty" in text
+    assert not re.search(_BARE_ZERO, text), text
+
+
+def test_quick_seed_scatter_adds_in_quadrature():
+    out, film, res = _result("quick", [0.0700, 0.0720])
+    cal._set_uncertainties(out, film, res, annealed=True)
+    rel = cal.quick_error_model(res)["sigma_sys_rel"]
+    assert out.sigma_err == pytest.approx(math.hypot(0.001, rel * 0.071))
+    assert out.sigma_err_within == pytest.approx(0.001)
+    assert "standard error over 2 seeds" in out.sigma_err_basis
+
+
+def test_full_tier_without_scatter_never_prints_zero():
+    """The full tier reports its within-run errors; a zero one is named, not printed."""
+    import re
+
+    out, film, res = _result("full", [0.0730, 0.0730], theta_err=0.0)
+    cal._set_uncertainties(out, film, res, annealed=True)
+    assert out.error_model is None and out.sigma_err == 0.0
+    text = out.summary()
+    assert "uncertainty not estimated" in text and "round-off" in text
+    assert not re.search(_BARE_ZERO, text), text
+    assert re.search(_BARE_ZERO, "sigma = 0.07 +- 0 N/m")           # the pattern works
+    assert not re.search(_BARE_ZERO, "sigma = 0.07 +- 0.0021 N/m")
+
+
+def test_calibrate_plans_and_shrinks(monkeypatch):
+    """calibrate() with the measurements stubbed: the films after convergence are
+    dropped from the plan, every unit ends done, and the quick result carries its tier
+    and the error-model uncertainty."""
+    import io
+
+    calls = []
+
+    def film(s_ff, res, on_progress=None, **kw):
+        calls.append(("film", kw["seeds"]))
+        for f in (0.3, 0.7, 1.0):
+            on_progress(f, "seed 1")
+        return {"s_ff": s_ff, "sigma": 0.0711, "sigma_err": 0.0, "p_aniso": 0.0,
+                "seeds": [{"sigma": 0.0711}, {"sigma": 0.0711}], "wall_s": 1.0}
+
+    def drop(s_ff, s_sf, res, on_progress=None, **kw):
+        calls.append(("drop", kw["t_settle"]))
+        on_progress(1.0, "start 100 deg")
+        q = s_sf / s_ff
+        th = math.degrees(math.acos(2 * q - 1))
+        return {"ratio": q, "theta": th, "theta_err": 1.0, "runs": [{}], "wall_s": 1.0}
+
+    monkeypatch.setattr(cal, "measure_slab_sigma", film)
+    monkeypatch.setattr(cal, "measure_contact_angle", drop)
+    tk = cal.CalibrationProgress(stream=io.StringIO(), log_every_s=1e9)
+    out = cal.calibrate(0.0728, 65.0, cal.Resolution(), tier="quick", tracker=tk)
+    assert calls[0] == ("film", (1, 2)) and len([c for c in calls if c[0] == "film"]) == 1
+    assert tk.planned == [("film", 0), ("contact", 0), ("contact", 1), ("contact", 2),
+                          "verification"]
+    assert tk.fraction == 1.0
+    assert out.tier == "quick" and out.sigma_err > 0 and out.error_model["exact"]
+    assert out.theta_err > 1.0 and "full tier" in out.theta_err_basis
+    assert calls[1][1] == pytest.approx(0.1)            # the quick sessile settling
