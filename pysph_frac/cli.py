@@ -43,7 +43,7 @@ def _parser() -> argparse.ArgumentParser:
                            metavar="{run,check,sweep,calibrate,accuracy,bench}")
     sub.required = True
 
-    r = sub.add_parser("run", help="run a scene (default: the built-in droplet scene)",
+    r = sub.add_parser("run", help="run a scene (default: the built-in fracture scene)",
                        description="Validate a TOML scene, then run it, writing VTU frames, "
                                    "checkpoints, summary.json and run.log to the output folder.")
     r.add_argument("scene", nargs="?", metavar="SCENE.toml",
@@ -58,8 +58,12 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--resume", action="store_true",
                    help="continue from the latest checkpoint in the output folder")
     r.add_argument("--force", action="store_true",
-                   help="with --resume: accept a checkpoint whose scene differs; and run a "
-                        "scene beyond health.max_steps")
+                   help="with --resume: accept a checkpoint whose scene differs; run a "
+                        "scene beyond health.max_steps, or beyond --budget")
+    r.add_argument("--budget", type=float, metavar="SECONDS",
+                   help="wall-time budget [s]: probe the scene first (a few seconds), print the "
+                        "settings (dx, N, c) of best expected accuracy that fit it, and refuse "
+                        "to start a run predicted to overrun it (unless --force)")
     r.add_argument("--strict", action="store_true",
                    help="stop (exit 3) on every health condition, not only on non-finite "
                         "values and lost mass")
@@ -78,6 +82,10 @@ def _parser() -> argparse.ArgumentParser:
                         "estimates the wall time and each part's share of it")
     c.add_argument("--threads", type=int, metavar="N",
                    help="OpenMP threads of the estimate (default: [run] threads)")
+    c.add_argument("--budget", type=float, metavar="SECONDS",
+                   help="wall-time budget [s]: the settings (dx, N, c) of best expected "
+                        "accuracy whose estimated wall time fits it, or what it buys "
+                        "(pysph_frac.budget, docs/accuracy.md)")
     c.add_argument("--log-level", default="WARNING", type=str.upper, choices=_LEVELS,
                    metavar="LEVEL", help="DEBUG, INFO, WARNING (default) or ERROR")
 
@@ -281,6 +289,13 @@ def _fmt_t(x: float | None) -> str:
 def _check(args: argparse.Namespace) -> int:
     from .scene import SceneError
 
+    try:
+        _check_budget(args.budget)
+        if args.budget is not None and args.no_estimate:
+            raise _InputError("--budget: needs the estimate's probe; leave out --no-estimate")
+    except _InputError as exc:
+        _err(str(exc))
+        return EXIT_INPUT
     with _logging(args.log_level):
         try:
             scene = _load(args.scene)
@@ -326,6 +341,7 @@ def _check(args: argparse.Namespace) -> int:
             _err(f"{scene.source}: run.t_end / run.steps: about {min(n_est):.3g} steps, "
                  f"beyond health.max_steps = {limit:g}; `run` refuses it unless --force")
             return EXIT_INPUT
+        est = None
         if not args.no_estimate:
             from .estimate import probe
 
@@ -339,9 +355,20 @@ def _check(args: argparse.Namespace) -> int:
                 print(f"  {line}")
         from .accuracy.expected import expected_lines
 
-        for line in expected_lines(scene):
+        for line in expected_lines(scene, est):
             print(f"  {line}")
+        if args.budget is not None:
+            from .budget import suggest
+
+            for line in suggest(scene, est, args.budget,
+                                lambda sc: probe(sc, est.threads))[1]:
+                print(f"  {line}")
     return EXIT_OK
+
+
+def _check_budget(budget: float | None) -> None:
+    if budget is not None and not (budget > 0 and math.isfinite(budget)):
+        raise _InputError(f"--budget: must be a wall time > 0 s, got {budget}")
 
 
 # -- run ----------------------------------------------------------------------------------------
@@ -394,6 +421,8 @@ def _run(args: argparse.Namespace) -> int:
             raise _InputError(
                 f"{out} already holds checkpoints of an earlier run (latest: {ck.name}); use "
                 "--resume to continue it, --overwrite to start over, or --out elsewhere")
+        _check_budget(args.budget)
+        args.budget_lines = _budget_gate(args, scene) if args.budget is not None else []
     except (SceneError, ParameterError, _InputError) as exc:
         _err(str(exc))
         return EXIT_INPUT
@@ -428,6 +457,29 @@ def _run(args: argparse.Namespace) -> int:
         lock.release()
 
 
+def _budget_gate(args: argparse.Namespace, scene: Any) -> list[str]:
+    """`run --budget`: probe the scene, print what the budget buys, and refuse a run
+    predicted to overrun it (unless --force).  The lines, to be logged in run.log."""
+    from .budget import suggest
+    from .estimate import probe
+
+    threads = scene.config["run"]["threads"] if args.threads is None else args.threads
+    est = probe(scene, resolve_threads(threads))
+    best, lines = suggest(scene, est, args.budget, lambda sc: probe(sc, est.threads))
+    if args.resume:
+        lines.insert(1, "  (the estimate is of the whole run from t = 0, not of what is left "
+                        "after the checkpoint)")
+    for line in lines:
+        print(line, flush=True)
+    if est.wall_s > args.budget and not args.force:
+        raise _InputError(
+            f"--budget: the run is estimated to take {est.wall_s:.0f} s, beyond the budget "
+            f"of {args.budget:g} s; "
+            + ("change the scene (the best setting that fits is above), " if best else "")
+            + "raise --budget, or use --force")
+    return lines
+
+
 def _run_locked(args: argparse.Namespace, scene: Any, out: Path, text: str,
                 state: dict[str, Any] | None, ck: Path | None, debug: bool) -> int:
     from .io.checkpoint import latest_checkpoint
@@ -439,6 +491,8 @@ def _run_locked(args: argparse.Namespace, scene: Any, out: Path, text: str,
             log.info("scene %r from %s: %d fluid + %d solid particles, dx = %g m, h = %g m",
                      scene.name, scene.source, scene.n_fluid, scene.n_solid, scene.dx, scene.h)
             log.debug("resolved scene:\n%s", text)
+            for line in getattr(args, "budget_lines", []):
+                log.info("%s", line)
             sim, _ = scene.build()
             if args.strict:
                 sim.health.strict()

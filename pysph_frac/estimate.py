@@ -116,6 +116,10 @@ class CostEstimate:
     fluid_probe: float        #: mean fluid count in the probe
     fluid_mean: float         #: predicted mean fluid count over the steps left
     shares: dict[str, float] = field(default_factory=dict)   #: part -> share of a step
+    v_max: float | None = None             #: largest fluid speed in the probe [m/s]
+    compression_max: float | None = None   #: largest max(ρ/ρ0 − 1) in the probe
+    limits: dict[str, float] = field(default_factory=dict)  #: dt limits at the end [s]
+    fixed_s: float | None = None           #: the part a of a step [s] (not per fluid)
 
     def lines(self) -> list[str]:
         out = [f"estimated wall time: {self.wall_s:.0f} s on {self.threads} thread(s) "
@@ -232,11 +236,18 @@ def probe(scene: Any, threads: int | None = None, window: _Window | None = None
     timer = _CoreTimer(sim.nlist)
     s0, t_sim0 = sim.step, sim.time
     expect = _expected_mean_fluid(sim, scene.fracture, scene.t_end)
+    v_max, comp = 0.0, -math.inf
     try:
         while not win.enough(expect):
             t, p = time.perf_counter(), timer.proportional()
             sim.advance()
             win.add(time.perf_counter() - t, sim.particles.n_fluid, timer.proportional() - p)
+            f = sim.fluid_idx       # (outside the timed step)
+            if len(f):
+                ps = sim.particles
+                v_max = max(v_max, float(np.sqrt(np.max(np.einsum("ij,ij->i", ps.v[f],
+                                                                  ps.v[f])))))
+                comp = max(comp, float(np.max(ps.rho[f])) / sim.eos.rho0 - 1.0)
     finally:
         timer.stop()
     k, wall = sim.step - s0, sum(win.t)
@@ -250,7 +261,10 @@ def probe(scene: Any, threads: int | None = None, window: _Window | None = None
     rest, n, fm = predict(step_s, dt, fluid, sim.time, scene.t_end,
                           None if scene.steps is None else scene.steps - sim.step, rate,
                           cap, fixed)
-    return CostEstimate(wall + rest, n + k, step_s, dt, k, sim.n_threads, fluid, fm, shares)
+    lims = getattr(sim.integrator, "limits", None)
+    limits = dict(lims(sim)) if callable(lims) else {}
+    return CostEstimate(wall + rest, n + k, step_s, dt, k, sim.n_threads, fluid, fm, shares,
+                        v_max, None if comp == -math.inf else comp, limits, fixed)
 
 
 class CostReporter:

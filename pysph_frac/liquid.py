@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -55,8 +56,8 @@ def film_flux(force: InteractionForce | None, *, dx: float = 2e-4, thickness: in
               kernel_cls: type[Kernel] = WendlandC2,
               n_neighbours: float = 40.0, wall: WallBoundary | None = None,
               t_end: float | None = None, t_avg: float | None = None,
-              threads: int | None = None, sim_kwargs: dict[str, Any] | None = None
-              ) -> dict[str, Any]:
+              threads: int | None = None, sim_kwargs: dict[str, Any] | None = None,
+              on_sim: Callable[[Simulation], None] | None = None) -> dict[str, Any]:
     """Gravity-driven film on a vertical wall: measured flux over the Nusselt flux.
 
     The wall is normal to y (solid at y < 0), gravity is -g along z, x and z are
@@ -64,8 +65,10 @@ def film_flux(force: InteractionForce | None, *, dx: float = 2e-4, thickness: in
     Δx lattice.  After ``t_end`` [s] (default 6 viscous times δ²/ν) the mean fluid
     velocity, averaged over the last ``t_avg`` [s] (default δ²/ν), is compared with
     the Nusselt mean velocity τ_w δ/(3μ) (τ_w the film's weight per wall area, δ its
-    volume per wall area at the measured density).  dx [m], g [m/s²], mu [Pa s], c [m/s],
-    rho0 [kg/m³].  ``wall`` defaults to the proximity-ratio wall.
+    volume per wall area at the measured density; ``ratio_rho0`` takes δ at ρ0, the
+    thickness of incompressible water of the film's mass).  dx [m], g [m/s²], mu [Pa s], c [m/s],
+    rho0 [kg/m³].  ``wall`` defaults to the proximity-ratio wall.  ``on_sim`` is called
+    with the Simulation before it runs (to attach a callback).
     """
     t0 = time.perf_counter()
     kern = _kernel(kernel_cls, dx, n_neighbours)
@@ -88,6 +91,8 @@ def film_flux(force: InteractionForce | None, *, dx: float = 2e-4, thickness: in
                      gravity=[0.0, 0.0, -g],
                      wall=wall if wall is not None else ProximityRatioWall(),
                      n_threads=threads, dx=dx, **(sim_kwargs or {}))
+    if on_sim is not None:
+        on_sim(sim)
     sim.run(t_end=t_end - t_avg)
     vs = []
     while sim.time < t_end:
@@ -102,9 +107,15 @@ def film_flux(force: InteractionForce | None, *, dx: float = 2e-4, thickness: in
     delta = len(f) * m / float(np.mean(rho)) / (L * L)
     u_mean = float(np.mean(vs))
     u_nusselt = tau_w * delta / (3.0 * mu)
+    # the same for incompressible water of the film's mass (delta at rho0): the error of
+    # the flux a given mass carries, which counts the film's compression; the mean density
+    # is also low by the support cut at the free surface, which thickens a thin film's delta
+    delta_rho0 = len(f) * m / rho0 / (L * L)
+    u_rho0 = tau_w * delta_rho0 / (3.0 * mu)
     dev = np.abs(rho / rho0 - 1.0)
     return {
         "ratio": u_mean / u_nusselt, "u_mean": u_mean, "u_nusselt": u_nusselt,
+        "ratio_rho0": u_mean / u_rho0, "u_nusselt_rho0": u_rho0, "delta_rho0": delta_rho0,
         "tau_wall": tau_w, "delta": delta, "g": g, "mu": mu, "c": c, "dx": dx,
         "rho_p99": float(np.percentile(dev, 99)), "rho_median": float(np.median(dev)),
         "steps": sim.step, "particles": len(ps), "wall_s": time.perf_counter() - t0,

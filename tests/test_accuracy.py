@@ -58,6 +58,17 @@ def test_hydrostatic_gradient_is_rho0_g():
     assert abs(r["error"]) < 0.02 and r["gradient_spread"] < 0.01
 
 
+def test_film_on_a_wall_flows_at_nusselts_rate():
+    """A 4-dx film of the liquid settings down a wall: its mean velocity is Nusselt's
+    g δ²/(3ν) within 1 % (measured -0.3 %); with a five times softer EOS the pairwise
+    force's cohesion compresses it and it flows far slower (measured -42 %)."""
+    r = cases.film(res=4, threads=2)
+    assert abs(r["error"]) < 0.01 and r["velocity_spread"] < 0.005
+    assert r["thickness_m"] == pytest.approx(4 * cases.DX)
+    soft = cases.film(res=4, c=1.0, threads=2)
+    assert soft["error"] < -0.2
+
+
 def test_study_resumes_and_records_a_failed_case(tmp_path, monkeypatch):
     """A tiny plan with a stand-in benchmark (error = 1/res, or a failure): the second
     run reuses every record, a changed setting reruns its case, and the outputs hold
@@ -102,9 +113,64 @@ def test_expected_flux_error_interpolates_the_measured_series():
     assert interpolate("poiseuille", 0.5 * r[0]) is None
     assert interpolate("poiseuille", 2 * r[-1]) is None
 
-    class Spec:
-        aperture = 2e-3
+    # a fracture at b/dx = 8 with N = 40: the series' own point
+    from pysph_frac.scene import load_default_scene
 
-    scene = type("S", (), {"fracture": {"spec": Spec()}, "dx": 2e-3 / r[1]})()
-    (line,) = expected_lines(scene)
-    assert f"{100 * e[1]:+.1f} % at b/dx = {r[1]:g}" in line
+    scene = load_default_scene().with_overrides({"particles.dx": 2e-3 / r[1],
+                                                 "kernel.n_neighbours": 40.0,
+                                                 "kernel.h": None})
+    line = expected_lines(scene)[0]
+    assert f"{100 * e[1]:+.1f} % at b/dx = {r[1]:g}, N = 40" in line
+
+
+def test_expected_flux_error_scales_with_the_measured_n_series():
+    from pysph_frac.accuracy.expected import error_at, measured, n_factor
+
+    s = measured()["poiseuille"]
+    ns = s["n_neigh"]
+    e40 = ns["error"][ns["n"].index(40.0)]
+    e90 = ns["error"][ns["n"].index(90.0)]
+    assert ns["at_res"] == 8 and e40 == pytest.approx(s["error"][s["res"].index(8)])
+    assert n_factor("poiseuille", 40.0) == pytest.approx(1.0)
+    assert n_factor("poiseuille", 90.0) == pytest.approx(e90 / e40)
+    assert n_factor("poiseuille", 200.0) is None
+    assert error_at("poiseuille", 5, 90.0) == pytest.approx(s["error"][0] * e90 / e40)
+    # the hydrostatic error changes sign across its N series: no factor
+    assert n_factor("hydrostatic", 60.0) is None
+
+
+def test_expected_sigma_theta_from_the_calibrated_preset():
+    from pysph_frac import calibration as cal
+    from pysph_frac.accuracy.expected import calibrated_preset, fluid_lines
+    from pysph_frac.scene import load_default_scene, load_scene
+    from pysph_frac.scene.build import default_scene_path
+
+    default = load_default_scene()
+    assert calibrated_preset(default)[0] == "WATER_GLASS_COARSE"
+    (line,) = fluid_lines(default)
+    p = cal.WATER_GLASS_COARSE
+    assert f"sigma = {p['sigma']:.4g} +- {p['sigma_err']:.1g} N/m" in line
+    assert f"theta = {p['theta']:.1f} +- {p['theta_err']:.1f} deg" in line
+    # without solids s_sf does not act: sigma only
+    drop = load_scene(str(default_scene_path().parent / "droplet.toml"))
+    (line,) = fluid_lines(drop)
+    assert calibrated_preset(drop)[0] == "WATER_GLASS" and "theta" not in line
+    # other strengths: no measurement is claimed
+    other = default.with_overrides({"force.s_ff": 2e-4})
+    assert calibrated_preset(other) is None
+    assert "not calibrated" in fluid_lines(other)[0]
+
+
+def test_expected_density_error_by_hand():
+    from pysph_frac.accuracy.expected import density_terms, flow_speed_for
+    from pysph_frac.scene import load_default_scene
+
+    scene = load_default_scene()
+    d = scene.fracture["domain"]
+    height = float(d.hi[2] - d.lo[2])                 # gravity along -z
+    t = density_terms(scene, 5.0, v=1.0)
+    assert t["hydrostatic"] == pytest.approx(9.81 * height / 25.0)
+    assert t["capillary"] == pytest.approx(0.0730 / 1e-3 / (1000.0 * 25.0))
+    assert t["flow"] == pytest.approx(0.5 / 25.0)
+    assert density_terms(scene, 10.0)["hydrostatic"] == pytest.approx(t["hydrostatic"] / 4)
+    assert flow_speed_for(0.01, 5.0) == pytest.approx(5.0 * math.sqrt(0.02))

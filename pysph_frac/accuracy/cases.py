@@ -209,9 +209,116 @@ def hydrostatic(res: int = 24, n_neigh: float = 40.0, c: float = 2.5,
                    mach=math.sqrt(g * Hc) / c)
 
 
+def _liquid_force(n_neigh: float, kern: Kernel, wetting: bool) -> Any:
+    """The liquid settings' smooth pairwise force at N = n_neigh: the strength calibrated
+    at N = 90 (calibration.WATER_GLASS, σ = 0.0727 N/m on films at this dx) carried to
+    other N by the mean field's λ(h); s_sf = s_ff (complete wetting) or 0."""
+    from .. import calibration as cal
+    from ..forces import SmoothPairwiseForce
+
+    p = cal.WATER_GLASS
+    lam = SmoothPairwiseForce(s_ff=1.0).lambda_coefficient
+    s_ff = p["s_ff"] * lam(support_from_n(DX, p["n_neighbours"])) / lam(kern.h)
+    return SmoothPairwiseForce(s_ff=s_ff, s_sf=s_ff if wetting else 0.0)
+
+
+def film(res: int = 6, n_neigh: float = 90.0, c: float = 5.0, kernel: str = "wendland_c2",
+         safety: float = 1.0, threads: int = 1, nu: float = 4e-4,
+         u_mean: float = 0.01) -> dict[str, Any]:
+    """A liquid film of thickness δ = res dx flowing down a proximity-ratio wall
+    (:func:`pysph_frac.liquid.film_flux`: the liquid settings' pairwise force with
+    complete wetting, the tension-free EOS), driven by the gravity g = 3 ν u_mean / δ²
+    [m/s²] along the wall (ν [m²/s], u_mean [m/s]) for 2.4 δ²/ν (the slowest
+    transient, of wavenumber π/2δ, has decayed to 0.3 %), the mean velocity averaged
+    over a further 0.6 δ²/ν: error = its relative error against Nusselt's g δ²/(3ν)
+    for incompressible water of the film's mass, δ = mass / (ρ0 × the wall's area) (so
+    the film's compression counts; ``error_mean_density`` takes δ at the film's mean
+    density, which the support cut at the free surface lowers: 6 % thicker at 4 dx)."""
+    from ..liquid import film_flux
+
+    kern = _kernel(kernel, n_neigh)
+    delta = res * DX
+    tv = delta * delta / nu
+    counter: list[list[int]] = []
+    t0 = time.perf_counter()
+    r = film_flux(_liquid_force(n_neigh, kern, wetting=True), dx=DX, thickness=res,
+                  width=_lateral_cells(kern.h), g=3.0 * nu * u_mean / delta**2,
+                  mu=RHO0 * nu, c=c, rho0=RHO0, tension="none", kernel_cls=KERNELS[kernel],
+                  n_neighbours=n_neigh, t_end=3.0 * tv, t_avg=0.6 * tv, threads=threads,
+                  sim_kwargs={"integrator": ModifiedVelocityVerlet(safety=safety)},
+                  on_sim=lambda sim: counter.append(_count_pairs(sim)))
+    wall = time.perf_counter() - t0
+    n = int(r["particles"])
+    return {"error": float(r["ratio_rho0"]) - 1.0, "wall_s": wall, "particles": n,
+            "steps": int(r["steps"]), "particle_steps": n * int(r["steps"]),
+            "pair_steps": int(counter[0][0]), "mean_velocity_m_s": r["u_mean"],
+            "analytic_m_s": r["u_nusselt_rho0"], "thickness_m": r["delta_rho0"],
+            "error_mean_density": float(r["ratio"]) - 1.0,
+            "velocity_spread": float(np.std(r["u_series"])) / r["u_nusselt"],
+            "rho_median": r["rho_median"], "mach": 1.5 * u_mean / c}
+
+
+def laplace(res: int = 8, n_neigh: float = 90.0, c: float = 5.0, kernel: str = "wendland_c2",
+            safety: float = 1.0, threads: int = 1, seeds: tuple[int, ...] = (1,),
+            mu: float = 0.3, t_settle: float = 0.03, t_avg: float = 0.01) -> dict[str, Any]:
+    """Laplace's law for a free drop (g = 0) of initial radius R0 = res dx, the liquid
+    settings' pairwise force at the strength whose planar films give σ_film (calibration.
+    WATER_GLASS: 0.0727 N/m, Kirkwood-Buff, at N = 90 and this dx), the tension-free EOS,
+    settled under the relaxation viscosity `mu` [Pa s] for `t_settle` [s] and averaged over
+    `t_avg` [s]: error = σ_R / σ_film − 1 with σ_R = p_mech R / 2 (the core's virial
+    pressure, zero outside, R the volume-equivalent radius), the mean over `seeds`
+    (lattice orientations; each is a different configuration of the same drop).  At N
+    other than 90 the strength is carried by the mean field and σ_film is not measured:
+    the error then mixes the two."""
+    from .. import calibration as cal
+    from ..analysis.stress import droplet_state
+
+    kern = _kernel(kernel, n_neigh)
+    force = _liquid_force(n_neigh, kern, wetting=False)
+    sigmas, radii, per_seed = [], [], []
+    wall, steps, particles, pair_total = 0.0, 0, 0, 0
+    sim = None
+    for seed in seeds:
+        R0 = res * DX
+        ps = ParticleSet.from_arrays(cal.rotated_ball(R0, DX, seed), RHO0 * DX**3)
+        L = R0 + 6 * kern.h
+        sim = Simulation(ps, Domain([-L] * 3, [L] * 3, [False] * 3), kern,
+                         Tait(rho0=RHO0, c=c, tension="none"), mu=mu, force=force,
+                         integrator=ModifiedVelocityVerlet(safety=safety), n_threads=threads)
+        sim.attach()
+        pairs = _count_pairs(sim)
+        t0 = time.perf_counter()
+        sim.run(t_end=t_settle)
+        states = []
+        for t in t_settle + t_avg * np.arange(1, 6) / 5:
+            sim.run(t_end=float(t))
+            states.append(droplet_state(sim))
+        wall += time.perf_counter() - t0
+        sig = float(np.mean([st["p_mech"] * st["R"] / 2.0 for st in states]))
+        sigmas.append(sig)
+        radii.append(float(np.mean([st["R"] for st in states])))
+        per_seed.append({"seed": int(seed), "sigma": sig, "R": radii[-1],
+                         "asphericity": float(states[-1]["asphericity"]),
+                         "n_core": int(states[-1]["n_core"])})
+        steps += sim.step
+        particles = len(sim.particles)
+        pair_total += pairs[0]
+    sigma_film = cal.WATER_GLASS["sigma"]
+    out = _result(sim, wall, float(np.mean(sigmas)) / sigma_film - 1.0, [pair_total],
+                  sigma_R=float(np.mean(sigmas)), sigma_film=sigma_film,
+                  sigma_seed_spread=float(np.std(sigmas)) if len(sigmas) > 1 else None,
+                  R_m=float(np.mean(radii)), seeds=per_seed,
+                  mach=0.0)
+    out["steps"], out["particles"] = steps, particles
+    out["particle_steps"] = particles * steps
+    return out
+
+
 #: name -> (runner, the length scale res counts, what the error measures)
 BENCHMARKS: dict[str, tuple[Any, str, str]] = {
     "shear_wave": (shear_wave, "wavelength L/dx", "viscous decay rate"),
     "poiseuille": (poiseuille, "aperture b/dx", "mean velocity (flux) between walls"),
     "hydrostatic": (hydrostatic, "column height H/dx", "interior pressure gradient"),
+    "film": (film, "film thickness delta/dx", "mean velocity of a film on a wall (Nusselt)"),
+    "laplace": (laplace, "drop radius R0/dx", "Laplace sigma p R/2 against the films' sigma"),
 }

@@ -38,6 +38,10 @@ BASE: dict[str, dict[str, Any]] = {
                    "safety": 1.0},
     "hydrostatic": {"res": 24, "n_neigh": 40.0, "c": 2.5, "kernel": "wendland_c2",
                     "safety": 1.0},
+    # the liquid settings' pairwise force (N = 90, the tension-free EOS at c = 5 m/s)
+    "film": {"res": 6, "n_neigh": 90.0, "c": 5.0, "kernel": "wendland_c2", "safety": 1.0},
+    "laplace": {"res": 8, "n_neigh": 90.0, "c": 5.0, "kernel": "wendland_c2",
+                "safety": 1.0},
 }
 
 #: tier -> benchmark -> knob -> the values besides the base one
@@ -47,6 +51,8 @@ PLANS: dict[str, dict[str, dict[str, list[Any]]]] = {
                        "kernel": ["cubic_spline"], "safety": [0.5, 2.0]},
         "poiseuille": {"res": [5, 10], "n_neigh": [60.0], "c": [0.5, 2.0]},
         "hydrostatic": {"res": [16, 32], "c": [5.0]},
+        "film": {"res": [4, 8]},
+        "laplace": {},
     },
     "full": {
         "shear_wave": {"res": [20, 40, 60, 80, 120], "n_neigh": [30.0, 60.0, 90.0],
@@ -56,6 +62,9 @@ PLANS: dict[str, dict[str, dict[str, list[Any]]]] = {
                        "c": [0.5, 2.0], "kernel": ["cubic_spline"], "safety": [0.5, 2.0]},
         "hydrostatic": {"res": [16, 32, 48, 64], "n_neigh": [60.0, 90.0], "c": [5.0, 10.0],
                         "kernel": ["cubic_spline"], "safety": [0.5, 2.0]},
+        "film": {"res": [4, 8, 12], "n_neigh": [60.0], "c": [2.5, 10.0],
+                 "kernel": ["cubic_spline"], "safety": [0.5, 2.0]},
+        "laplace": {"res": [10, 12, 16]},
     },
 }
 
