@@ -462,8 +462,9 @@ def test_quick_error_model_exact_and_nearest():
     fine = cal.quick_error_model(cal.Resolution(n_neighbours=90, c=5.0, force_model="smooth",
                                                 tension="none"), False, _TABLE)
     assert not fine["exact"] and fine["settings"]["force"] == "smooth"
-    # the shipped table covers the CLI's default settings exactly
+    # the shipped table covers the CLI's default settings and the liquid ones at 0.4 mm
     assert cal.quick_error_model(cal.Resolution())["exact"]
+    assert cal.quick_error_model(liquid, annealed=False)["exact"]
 
 
 _BARE_ZERO = r"\+-\s*0(?:\.0*)?(?![\d.eE])"
