@@ -130,6 +130,13 @@ def _bounds_and_gravity(scene: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]
             np.asarray(scene.config["gravity"]["g"], float))
 
 
+def _height(scene: Any) -> tuple[float, float]:
+    """(|g| [m/s²], the domain's height along gravity [m]); (0, 0) without gravity."""
+    lo, hi, g = _bounds_and_gravity(scene)
+    gn = float(np.linalg.norm(g))
+    return (gn, float(abs(np.dot(hi - lo, g / gn)))) if gn > 0 else (0.0, 0.0)
+
+
 def fluid_extent(scene: Any) -> float:
     """The smallest side [m] of the fluid blocks' bounding box (0 without fluid)."""
     xs = [b.positions for b in scene.blocks if b.kind == "fluid" and len(b.positions)]
@@ -157,10 +164,9 @@ def density_terms(scene: Any, c: float | None = None, v: float | None = None
     c = float(cfg["eos"]["c"]) if c is None else float(c)
     rho0 = float(cfg["eos"]["rho0"])
     out: dict[str, float] = {}
-    lo, hi, g = _bounds_and_gravity(scene)
-    gn = float(np.linalg.norm(g))
+    gn, height = _height(scene)
     if gn > 0:
-        out["hydrostatic"] = gn * float(abs(np.dot(hi - lo, g / gn))) / c**2
+        out["hydrostatic"] = gn * height / c**2
     found = calibrated_preset(scene)
     fr = getattr(scene, "fracture", None)
     if found is not None:
@@ -181,8 +187,7 @@ def density_lines(scene: Any, probe: Any = None) -> list[str]:
     terms = density_terms(scene)
     parts = []
     if "hydrostatic" in terms:
-        lo, hi, g = _bounds_and_gravity(scene)
-        height = float(abs(np.dot(hi - lo, g / np.linalg.norm(g))))
+        height = _height(scene)[1]
         parts.append(f"hydrostatic at most g H / c^2 = {100 * terms['hydrostatic']:.2g} % "
                      f"(H = {100 * height:.3g} cm)")
     if "capillary" in terms:
